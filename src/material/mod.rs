@@ -1,0 +1,168 @@
+//! Constitutive models behind one interface: the DEM RVE, and closed-form laws used to verify hosts.
+//!
+//! A [`Model`] is built once from a scene and is immutable afterwards (shared by threads).
+//! A [`MaterialPoint`] is one Gauss point with a committed state `s0` and a trial state `s1`:
+//! [`MaterialPoint::update`] always starts from `s0` and takes the **total** strain increment since
+//! the last commit; [`MaterialPoint::commit`] makes `s1` the new `s0`; [`MaterialPoint::revert`]
+//! drops `s1`. Conventions are those of [`crate::math`] (tension positive, Voigt xx, yy, xy with
+//! engineering shear, tangent `D[i][j] = ∂σ_i/∂ε_j` row-major).
+
+pub mod elastic;
+
+use crate::error::{GmError, GmResult};
+use crate::math::{Voigt, Voigt33};
+use serde::{Deserialize, Serialize};
+
+/// What an update returns.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Response {
+    /// Cauchy stress at the end of the increment (Pa, tension positive, Voigt xx, yy, xy).
+    pub stress: Voigt,
+    /// Tangent `D[i][j] = ∂σ_i/∂ε_j` (Pa), row-major, engineering shear in column 2.
+    pub tangent: Voigt33,
+    /// 1 when the increment was followed reliably; below 1 the host should retry with
+    /// an increment scaled by about this ratio (as Abaqus PNEWDT / MGIS `rdt`).
+    pub step_ratio: f64,
+}
+
+/// Which tangent an update returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum TangentKind {
+    /// The elastic estimate: closed-form elasticity, or Eq. 9 for the DEM RVE (the paper's choice).
+    #[default]
+    Elastic,
+    /// Consistent tangent: exact for closed-form laws, by forward perturbation of the trial state for the RVE.
+    Consistent,
+    /// Secant `Δσ/Δε` estimate, diagonal where the increment component is zero (falls back to elastic).
+    Secant,
+}
+
+/// One material point (Gauss point). Used by one thread at a time; different points may be
+/// updated concurrently.
+pub trait MaterialPoint: Send {
+    /// Integrate the total strain increment `dstrain` (Voigt, engineering shear, tension positive)
+    /// from the committed state into the trial state. Never changes the committed state.
+    fn update(&mut self, dstrain: &Voigt) -> GmResult<Response>;
+    /// Make the trial state the committed one (no-op without a pending trial).
+    fn commit(&mut self);
+    /// Drop the trial state (no-op without a pending trial).
+    fn revert(&mut self);
+    /// Internal variables of the latest state (trial if an update is pending, else committed),
+    /// in the order of [`Model::state_names`].
+    fn state(&self) -> Vec<f64>;
+    /// Current stress (trial if pending, else committed), Pa, tension positive.
+    fn stress(&self) -> Voigt;
+    /// Serialize the committed state (payload only; the versioned envelope is added by the caller).
+    fn save_payload(&self) -> GmResult<Vec<u8>>;
+    /// Particles of the RVE as `[x, y, r]` (m) in the latest state; empty for closed-form laws.
+    fn particles(&self) -> Vec<[f64; 3]> {
+        Vec::new()
+    }
+    /// Contacts of the RVE as `[x1, y1, x2, y2, fn]` (m, N; centres of the two discs, the second
+    /// possibly a periodic image outside the cell); empty for closed-form laws.
+    fn contacts(&self) -> Vec<[f64; 5]> {
+        Vec::new()
+    }
+}
+
+/// A constitutive model built from a scene. Immutable; `Send + Sync`.
+pub trait Model: Send + Sync {
+    /// Short law name (`"linear_elastic"`, `"drucker_prager"`, `"dem_rve"`).
+    fn law(&self) -> &'static str;
+    /// Names of the internal variables returned by [`MaterialPoint::state`].
+    fn state_names(&self) -> Vec<&'static str>;
+    /// A new point in its initial (equilibrium) state.
+    fn init_point(&self, point_id: u64) -> GmResult<Box<dyn MaterialPoint>>;
+    /// A point from a payload written by [`MaterialPoint::save_payload`] of the same law.
+    fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>>;
+    /// Worker threads this model asks for in batch updates (0 = rayon default / `GM_NUM_THREADS`).
+    fn threads(&self) -> usize;
+}
+
+/// Closed-form law or DEM RVE, chosen by `kind`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum LawScene {
+    LinearElastic(elastic::LinearElasticParams),
+}
+
+/// The material scene given to `gm_model_new` (TOML or JSON). Unknown keys are an error.
+///
+/// ```toml
+/// threads = 2           # batch worker threads (0: GM_NUM_THREADS or all cores)
+/// tangent = "elastic"   # elastic | consistent | secant
+/// [law]
+/// kind = "linear_elastic"
+/// young = 1e8           # Pa
+/// poisson = 0.3
+/// initial_stress = [-3e5, -3e5, 0.0]   # Pa, tension positive
+/// ```
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MaterialScene {
+    #[serde(default)]
+    pub threads: usize,
+    #[serde(default)]
+    pub tangent: TangentKind,
+    pub law: LawScene,
+}
+
+/// Build a model from scene text (TOML or JSON).
+pub fn model_from_text(text: &str) -> GmResult<Box<dyn Model>> {
+    let scene: MaterialScene = crate::error::parse_scene(text)?;
+    model_from_scene(&scene)
+}
+
+/// Build a model from a parsed scene.
+pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
+    match &scene.law {
+        LawScene::LinearElastic(p) => Ok(Box::new(elastic::LinearElastic::new(
+            p.clone(),
+            scene.tangent,
+            scene.threads,
+        )?)),
+    }
+}
+
+/// Reject non-finite increments and increments whose magnitude exceeds `limit`.
+pub fn check_increment(dstrain: &Voigt, limit: f64) -> GmResult<()> {
+    if !crate::math::all_finite(dstrain) {
+        return Err(GmError::input(format!(
+            "strain increment has a non-finite entry: {dstrain:?}"
+        )));
+    }
+    let m = dstrain.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    if m > limit {
+        return Err(GmError::input(format!(
+            "strain increment {dstrain:?} exceeds the allowed magnitude {limit:e}"
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_keys_are_named() {
+        let e = model_from_text(
+            "[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\nyoungs = 2\n",
+        )
+        .err()
+        .unwrap();
+        assert_eq!(e.kind, crate::ErrorKind::InvalidScene);
+        assert!(e.message.contains("youngs"), "{}", e.message);
+        let e = model_from_text(
+            "colour = 1\n[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\n",
+        )
+        .err()
+        .unwrap();
+        assert!(e.message.contains("colour"), "{}", e.message);
+        let e = model_from_text(r#"{"law": {"kind": "granite", "young": 1}}"#)
+            .err()
+            .unwrap();
+        assert!(e.message.contains("granite"), "{}", e.message);
+    }
+}
