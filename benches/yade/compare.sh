@@ -1,21 +1,27 @@
 #!/usr/bin/env bash
 # grainmat vs YADE: DEM steps per second on one thread, on the same periodic RVE.
 #
-#   bash benches/yade/compare.sh            # from the repository root (or anywhere inside it)
+#   bash benches/yade/compare.sh            # from anywhere inside the repository
 #
 # For each disc count N (SIZES, default "400 2000 8000"):
 #   1. make (or reuse) a grainmat packing: grainmat pack --particles N --seed SEED --state STATE
+#      (packing.json for grainmat; packing.csv plus the cell matrix from packing.json for YADE)
 #   2. calibrate: a short grainmat bench and a short YADE run on that packing give each code's
 #      rate; the timed step count K is chosen so that the faster code runs >= MIN_WALL_S seconds
 #      (the slower one then runs longer), rounded up to a multiple of 1000
-#   3. timed runs, same packing, same K, same dt and axial strain per step:
-#        grainmat bench --packing DIR/packing.json --steps K --threads 1 --json
-#        yade -j1 -n -x benches/yade/yade_rve.py --csv DIR/packing.csv --steps K ...
+#   3. timed runs, same packing, same dt, same warm-up (K/10 steps, as grainmat bench does), same
+#      K timed steps, same axial strain per step (TOTAL_STRAIN spread over warm-up + K steps):
+#        grainmat bench --packing DIR/packing.json --steps K --strain-per-step S --threads 1 --json
+#        yade -j1 -n -x benches/yade/yade_rve.py --csv DIR/packing.csv --steps K --warmup K/10 ...
 #   4. a YADE profile (O.timingEnabled, yade.timing.stats()) over PROFILE_STEPS extra steps
-# then writes the markdown table (benches/yade/results.md) and prints it.
+# then writes the markdown table to benches/yade/results.md and prints it.
 #
-# Environment knobs: SIZES, SEED (1), STATE (dense), MIN_WALL_S (10), PROFILE_STEPS (2000),
-# WORK (target/yade-bench: packings, raw JSON, logs), YADE (yade), VERLET_DIST (see below).
+# Environment knobs: SIZES, SEED (1), STATE (dense), MIN_WALL_S (10), TOTAL_STRAIN (0.005),
+# PROFILE_STEPS (2000), WORK (target/yade-bench: packings, raw JSON, logs, profiles),
+# YADE (yade), VERLET_DIST (YADE verletDist in m; default half grainmat's skin),
+# GRAINMAT (a grainmat binary to use instead of building target/release/grainmat),
+# NICE (niceness of the timed runs, default -10 when run as root so that other jobs on a shared
+# machine disturb the measurement less; 0 to disable).
 set -euo pipefail
 
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
@@ -26,82 +32,100 @@ SIZES="${SIZES:-400 2000 8000}"
 SEED="${SEED:-1}"
 STATE="${STATE:-dense}"
 MIN_WALL_S="${MIN_WALL_S:-10}"
+TOTAL_STRAIN="${TOTAL_STRAIN:-0.005}"
 PROFILE_STEPS="${PROFILE_STEPS:-2000}"
 WORK="${WORK:-$root/target/yade-bench}"
 YADE="${YADE:-yade}"
-GM="$root/target/release/grainmat"
+if [[ -z "${NICE:-}" ]]; then
+  if [[ "$(id -u)" == 0 ]]; then NICE=-10; else NICE=0; fi
+fi
+GM="${GRAINMAT:-$root/target/release/grainmat}"
 RESULTS="$here/results.md"
 
 command -v "$YADE" >/dev/null || { echo "compare.sh: '$YADE' not found (apt-get install yade)" >&2; exit 1; }
 command -v python3 >/dev/null || { echo "compare.sh: python3 not found" >&2; exit 1; }
 
-echo "== building grainmat (release)" >&2
-cargo build --release --quiet
+if [[ -z "${GRAINMAT:-}" ]]; then
+  echo "== building grainmat (release)" >&2
+  cargo build --release --quiet
+fi
 mkdir -p "$WORK"
 runs="$WORK/runs.jsonl"
 : >"$runs"
 
-# json FILE KEY: print a top-level key of the one-line JSON object in FILE
-json() { python3 -c 'import json,sys; print(json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])[sys.argv[2]])' "$1" "$2"; }
-# lastline: keep the last line of stdin (the JSON summary of both tools)
-lastline() { tail -n 1; }
+run() { nice -n "$NICE" "$@"; }
+# py EXPR FILE...: evaluate a python expression with j[k] = JSON object on the last line of FILE k
+py() {
+  local expr="$1"; shift
+  python3 -c '
+import json, math, sys
+j = [json.loads(open(f).read().strip().splitlines()[-1]) for f in sys.argv[2:]]
+print(eval(sys.argv[1]))' "$expr" "$@"
+}
 
 start_load="$(cut -d' ' -f1-3 /proc/loadavg)"
 for n in $SIZES; do
-  dir="$WORK/n$n-s$SEED-$STATE"
+  dir="$WORK/n$n-seed$SEED-$STATE"
   if [[ ! -f "$dir/packing.json" || ! -f "$dir/packing.csv" ]]; then
-    echo "== N=$n: grainmat pack" >&2
-    "$GM" pack --particles "$n" --seed "$SEED" --state "$STATE" --out "$dir" --json --quiet | lastline >"$dir.pack.json"
+    echo "== N=$n: grainmat pack --particles $n --seed $SEED --state $STATE" >&2
+    "$GM" pack --particles "$n" --seed "$SEED" --state "$STATE" --out "$dir" --json --quiet | tail -n 1 >"$dir.pack.json"
   fi
+  # The packing's cell may be sheared (the packing servo holds the shear stress at zero), and the
+  # CSV header only carries its diagonal: give YADE the full cell matrix from packing.json
+  # (nalgebra stores it column-major: [Hxx, Hyx, Hxy, Hyy]).
+  cellh="$(py '",".join(repr(v) for v in (lambda h: (h[0], h[2], h[1], h[3]))(j[0]["cell"]["h"]))' "$dir/packing.json")"
+  # YADE enlarges every bound by verletDist and re-sorts when a body has left its bound, i.e. it
+  # finds pairs with a gap below 2*verletDist and rebuilds after a displacement of verletDist;
+  # grainmat's Verlet list with skin s finds gaps below s and rebuilds after s/2: verletDist = s/2.
+  vd="${VERLET_DIST:-$(py '0.5 * j[0]["skin"]' "$dir/packing.json")}"
 
-  # grainmat's neighbour skin, so that YADE gets a comparable Verlet distance: YADE enlarges
-  # every bound by verletDist and re-sorts when a body has moved by more than that, i.e. it
-  # finds pairs with a gap below 2*verletDist; a Verlet list with skin s finds gaps below s.
-  # Default: verletDist = half grainmat's skin when the bench reports it, else YADE's default
-  # (-0.5 = half the smallest radius).
   echo "== N=$n: calibration" >&2
-  "$GM" bench --packing "$dir/packing.json" --steps 2000 --threads 1 --json --quiet | lastline >"$WORK/cal-gm-$n.json"
-  dt="$(json "$WORK/cal-gm-$n.json" dt)"
-  sps="$(json "$WORK/cal-gm-$n.json" strain_per_step)"
-  skin="$(python3 -c 'import json,sys; d=json.loads(open(sys.argv[1]).read()); print(d.get("skin", d.get("skin_m", "")))' "$WORK/cal-gm-$n.json")"
-  if [[ -n "${VERLET_DIST:-}" ]]; then vd="$VERLET_DIST"
-  elif [[ -n "$skin" ]]; then vd="$(python3 -c "print(0.5*float('$skin'))")"
-  else vd=-0.5; fi
-  "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps 300 --warmup 50 \
-    --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" 2>"$WORK/cal-yade-$n.log" | lastline >"$WORK/cal-yade-$n.json"
-  k="$(python3 -c '
-import json, math, sys
-g = json.load(open(sys.argv[1])); y = json.load(open(sys.argv[2]))
-rate = max(g["steps_per_s"], y["steps_per_s"])
-print(int(math.ceil(float(sys.argv[3]) * 1.2 * rate / 1000.0)) * 1000)' "$WORK/cal-gm-$n.json" "$WORK/cal-yade-$n.json" "$MIN_WALL_S")"
+  run "$GM" bench --packing "$dir/packing.json" --steps 2000 --strain-per-step 1e-7 --threads 1 --json --quiet |
+    tail -n 1 >"$WORK/cal-gm-$n.json"
+  dt="$(py 'repr(j[0]["dt"])' "$WORK/cal-gm-$n.json")"
+  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --cell-h "$cellh" --steps 300 --warmup 30 \
+    --dt "$dt" --strain-per-step 1e-7 --verlet-dist "$vd" 2>"$WORK/cal-yade-$n.log" | tail -n 1 >"$WORK/cal-yade-$n.json"
+  k="$(py "int(math.ceil($MIN_WALL_S * 1.25 * max(j[0]['steps_per_s'], j[1]['steps_per_s']) / 1000.0)) * 1000" \
+    "$WORK/cal-gm-$n.json" "$WORK/cal-yade-$n.json")"
+  warm=$((k / 10))
+  sps="$(python3 -c "print(repr($TOTAL_STRAIN / ($k + $warm)))")"
 
-  echo "== N=$n: grainmat bench, $k steps" >&2
-  "$GM" bench --packing "$dir/packing.json" --steps "$k" --threads 1 --json --quiet | lastline >"$WORK/gm-$n.json"
-  echo "== N=$n: YADE, $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
-  "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps "$k" --warmup 0 \
+  echo "== N=$n: grainmat bench, $warm + $k steps" >&2
+  load_gm="$(cut -d' ' -f1 /proc/loadavg)"
+  /usr/bin/time -f '{"cpu_s": %U, "sys_s": %S, "elapsed_s": %e}' -o "$WORK/gm-$n.time.json" \
+    nice -n "$NICE" "$GM" bench --packing "$dir/packing.json" --steps "$k" --strain-per-step "$sps" --threads 1 --json --quiet |
+    tail -n 1 >"$WORK/gm-$n.json"
+  echo "== N=$n: YADE, $warm + $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
+  load_y="$(cut -d' ' -f1 /proc/loadavg)"
+  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --cell-h "$cellh" --steps "$k" --warmup "$warm" \
     --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" \
     --profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt" \
-    2>"$WORK/yade-$n.log" | lastline >"$WORK/yade-$n.json"
+    2>"$WORK/yade-$n.log" | tail -n 1 >"$WORK/yade-$n.json"
   python3 -c '
 import json, sys
-print(json.dumps({"n": int(sys.argv[1]), "grainmat": json.load(open(sys.argv[2])), "yade": json.load(open(sys.argv[3]))}))' \
-    "$n" "$WORK/gm-$n.json" "$WORK/yade-$n.json" >>"$runs"
+g = json.load(open(sys.argv[2])); g["process_time"] = json.load(open(sys.argv[5])); g["load1"] = float(sys.argv[6])
+y = json.load(open(sys.argv[3])); y["load1"] = float(sys.argv[7])
+p = json.loads(open(sys.argv[4]).read().strip().splitlines()[-1]) if sys.argv[4] else {}
+print(json.dumps({"n": int(sys.argv[1]), "pack": p, "grainmat": g, "yade": y}))' \
+    "$n" "$WORK/gm-$n.json" "$WORK/yade-$n.json" "$( [[ -f $dir.pack.json ]] && echo "$dir.pack.json" )" \
+    "$WORK/gm-$n.time.json" "$load_gm" "$load_y" >>"$runs"
 done
 end_load="$(cut -d' ' -f1-3 /proc/loadavg)"
 
 machine="$WORK/machine.md"
 {
-  echo "- machine: $(lscpu | sed -n 's/^Model name: *//p' | head -n1), $(nproc) logical CPUs ($(lscpu | sed -n 's/^Core(s) per socket: *//p' | head -n1) cores/socket, $(lscpu | sed -n 's/^Socket(s): *//p' | head -n1) socket), $(awk '/MemTotal/ {printf "%.0f GiB", $2/1048576}' /proc/meminfo), $(uname -sr)"
-  echo "- date: $(date -u '+%Y-%m-%d %H:%M UTC'); load average (1/5/15 min) at start $start_load, at end $end_load"
-  echo "- grainmat: $(git -C "$root" describe --always --dirty) ($(rustc --version)), \`grainmat bench --threads 1\`"
-  echo "- YADE: $("$YADE" --version 2>/dev/null | sed -n 's/^Yade version: *//p' | head -n1) (Debian package), \`yade -j1\` (O.numThreads = 1)"
-  echo "- packings: \`grainmat pack --seed $SEED --state $STATE\`; rerun: \`bash benches/yade/compare.sh\`"
+  echo "- machine: $(lscpu | sed -n 's/^Model name: *//p' | head -n1), $(nproc) logical CPUs ($(lscpu | sed -n 's/^Core(s) per socket: *//p' | head -n1) cores per socket, $(lscpu | sed -n 's/^Socket(s): *//p' | head -n1) socket, $(lscpu | sed -n 's/^Hypervisor vendor: *//p' | head -n1) guest), $(awk '/MemTotal/ {printf "%.0f GiB", $2/1048576}' /proc/meminfo), $(uname -sr)"
+  echo "- date: $(date -u '+%Y-%m-%d %H:%M UTC'); load average (1/5/15 min) at start $start_load, at end $end_load; timed runs at niceness $NICE"
+  if [[ -n "${GRAINMAT:-}" ]]; then gmv="binary $GRAINMAT"; else gmv="$(git -C "$root" describe --always --dirty), release build"; fi
+  echo "- grainmat $gmv ($(rustc --version | cut -d' ' -f1-2)), \`grainmat bench --threads 1\`"
+  echo "- YADE $("$YADE" --version 2>/dev/null | sed -n 's/^Yade version: *//p' | head -n1) (Debian package, double precision), \`yade -j1\` (O.numThreads = 1)"
+  echo "- packings: \`grainmat pack --seed $SEED --state $STATE\`; total axial strain $TOTAL_STRAIN over warm-up + timed steps; rerun: \`bash benches/yade/compare.sh\`"
 } >"$machine"
 
 python3 "$here/table.py" "$runs" "$machine" >"$RESULTS"
 for n in $SIZES; do
   if [[ -f "$WORK/yade-profile-$n.txt" ]]; then
-    { echo; echo "YADE profile, $n discs (\`O.timingEnabled = True\`, \`yade.timing.stats()\`):"; echo; echo '```'; cat "$WORK/yade-profile-$n.txt"; echo '```'; } >>"$RESULTS"
+    { echo; echo "YADE profile, $n discs (\`O.timingEnabled = True\`, \`yade.timing.stats()\`; inclusive times, the indented lines split NewtonIntegrator):"; echo; echo '```'; cat "$WORK/yade-profile-$n.txt"; echo '```'; } >>"$RESULTS"
   fi
 done
 cat "$RESULTS"

@@ -1,39 +1,25 @@
 #!/usr/bin/env python3
-"""Turn the JSON lines written by compare.sh into the markdown results table.
+"""Turn the JSON lines written by compare.sh into the markdown results tables.
 
-Usage: table.py RUNS.jsonl MACHINE.txt > results.md
+Usage: table.py RUNS.jsonl MACHINE.md > results.md
 
-RUNS.jsonl holds, per particle count, one line {"n": N, "grainmat": {...}, "yade": {...}}
-where the two objects are the JSON lines printed by `grainmat bench --json` and by
-yade_rve.py.  Standard library only (runs with the system python3).
+RUNS.jsonl holds, per disc count, one line
+{"n": N, "pack": {...}, "grainmat": {...}, "yade": {...}} where "grainmat" is the JSON line
+printed by `grainmat bench --json` (plus "process_time" from /usr/bin/time and "load1"),
+"yade" the one printed by yade_rve.py (plus "load1"), and "pack" the `grainmat pack --json`
+summary when compare.sh made the packing in this run.  Standard library only.
 """
 import json
 import sys
 
 
-def fmt(x, digits=3):
+def sig(x, digits=3):
+    """Significant digits with thin-space thousands separators for big numbers."""
     if x is None:
         return "–"
-    if isinstance(x, int):
-        return f"{x:,}".replace(",", "\u202f")
-    if x == 0:
-        return "0"
+    if abs(x) >= 10 ** digits:
+        return f"{round(x, -int(len(str(int(abs(x)))) - digits)):,.0f}".replace(",", "\u202f")
     return f"{x:.{digits}g}"
-
-
-def gm_stress(g):
-    """grainmat's stress check, whichever of the documented key layouts the bench prints."""
-    s = g.get("stress")
-    if isinstance(s, dict):
-        return s
-    if isinstance(s, list) and len(s) >= 3:  # Voigt (xx, yy, xy), tension positive
-        xx, yy, xy = s[0], s[1], s[2]
-        p = -0.5 * (xx + yy)
-        q = (0.25 * (xx - yy) ** 2 + xy * xy) ** 0.5
-        return {"xx": xx, "yy": yy, "xy": xy, "p": g.get("p", p), "q": g.get("q", q)}
-    if "p" in g:
-        return {"p": g["p"], "q": g.get("q")}
-    return {}
 
 
 def kpa(x):
@@ -45,33 +31,51 @@ def main():
     machine = open(sys.argv[2]).read().strip()
     out = []
     w = out.append
-    w("# grainmat vs YADE: DEM throughput on one thread, same periodic RVE")
+    w("Same packing, same dt, same contact law and parameters, same strain path, one thread each.")
     w("")
     w(machine)
     w("")
-    w("| discs | timed steps | grainmat steps/s | YADE steps/s | **ratio** | grainmat particle-steps/s | YADE particle-steps/s | contacts grainmat / YADE | p grainmat / YADE (kPa) | q grainmat / YADE (kPa) |")
-    w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    for r in runs:
-        g, y = r["grainmat"], r["yade"]
-        gs, ys = gm_stress(g), y["stress"]
-        ratio = g["steps_per_s"] / y["steps_per_s"]
-        w(
-            f"| {r['n']} | {fmt(y['steps'])} | {fmt(g['steps_per_s'])} | {fmt(y['steps_per_s'])} | "
-            f"**{ratio:.1f}×** | {fmt(g['particle_steps_per_s'])} | {fmt(y['particle_steps_per_s'])} | "
-            f"{fmt(g.get('contacts'))} / {fmt(y['contacts'])} | "
-            f"{fmt(kpa(gs.get('p')))} / {fmt(kpa(ys['p']))} | {fmt(kpa(gs.get('q')))} / {fmt(kpa(ys['q']))} |"
-        )
-    w("")
-    w("Run details (same packing, dt and strain per step in both codes):")
-    w("")
-    w("| discs | dt (s) | axial strain/step | grainmat wall (s) | YADE wall (s) | YADE warm-up steps | YADE collider runs | YADE threads | p after 1st YADE step (kPa) |")
+    w("| discs | timed steps | grainmat steps/s | YADE steps/s | **grainmat / YADE** | grainmat particle-steps/s | YADE particle-steps/s | contacts at end, grainmat / YADE | p at end (kPa), grainmat / YADE |")
     w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in runs:
         g, y = r["grainmat"], r["yade"]
+        ratio = g["steps_per_s"] / y["steps_per_s"]
         w(
-            f"| {r['n']} | {fmt(y['dt'])} | {fmt(y['strain_per_step'])} | {fmt(g.get('wall_s'))} | "
-            f"{fmt(y['wall_s'])} | {y['warmup_steps']} | {y['collider_runs']} | {y['yade_threads']} | "
-            f"{fmt(kpa(y['stress_first_step']['p']))} |"
+            f"| {r['n']} | {sig(y['steps'])} | {sig(g['steps_per_s'])} | {sig(y['steps_per_s'])} | "
+            f"**{ratio:.1f}×** | {sig(g['particle_steps_per_s'])} | {sig(y['particle_steps_per_s'])} | "
+            f"{g.get('contacts', '–')} / {y['contacts']} | "
+            f"{sig(kpa(g.get('p_end')), 5)} / {sig(kpa(y['stress']['p']), 5)} |"
+        )
+    w("")
+    w("Steps/s above are wall-clock rates of the timed loop. On a shared machine a process can get less than one")
+    w("full core; the CPU-time rates below are less sensitive to that (grainmat's counts the whole process: loading,")
+    w("warm-up and timed steps, so it is a slight underestimate):")
+    w("")
+    w("| discs | grainmat steps per CPU-s | YADE steps per CPU-s | grainmat / YADE (CPU) | YADE CPU / wall | load avg (1 min) at grainmat / YADE run |")
+    w("|---:|---:|---:|---:|---:|---:|")
+    for r in runs:
+        g, y = r["grainmat"], r["yade"]
+        pt = g.get("process_time", {})
+        gcpu = pt.get("cpu_s", 0.0) + pt.get("sys_s", 0.0)
+        total = y["total_steps"]  # grainmat runs the same warm-up + timed steps
+        g_rate = total / gcpu if gcpu > 0 else None
+        y_rate = y["steps"] / y["cpu_s"]
+        ratio = f"{g_rate / y_rate:.1f}×" if g_rate else "–"
+        w(
+            f"| {r['n']} | {sig(g_rate)} | {sig(y_rate)} | {ratio} | {y['cpu_s'] / y['wall_s']:.2f} | "
+            f"{g.get('load1', '–')} / {y.get('load1', '–')} |"
+        )
+    w("")
+    w("Run details:")
+    w("")
+    w("| discs | dt (s) | warm-up + timed steps | axial strain/step | p of the packing (kPa), grainmat / YADE after its 1st step | grainmat Verlet rebuilds | YADE collider runs (timed part) | YADE verletDist (m) | grainmat wall (s) | YADE wall (s) |")
+    w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in runs:
+        g, y, p = r["grainmat"], r["yade"], r.get("pack") or {}
+        w(
+            f"| {r['n']} | {sig(y['dt'], 4)} | {y['warmup_steps']} + {y['steps']} | {sig(y['strain_per_step'])} | "
+            f"{sig(kpa(p.get('p')), 5)} / {sig(kpa(y['stress_first_step']['p']), 5)} | {g.get('rebuilds', '–')} | "
+            f"{y['collider_runs']} | {sig(y['verlet_dist_m'])} | {sig(g.get('wall_s'))} | {sig(y['wall_s'])} |"
         )
     w("")
     print("\n".join(out))

@@ -86,6 +86,12 @@ def parse_args(argv):
         help="InsertionSortCollider.verletDist: >0 absolute (m), <0 fraction of the smallest "
         "radius (YADE convention; YADE default -0.5)",
     )
+    ap.add_argument(
+        "--cell-h",
+        default=None,
+        help="full 2D cell matrix 'Hxx,Hxy,Hyx,Hyy' (m, row-major; columns are the cell vectors) "
+        "overriding the CSV header's rectangular cell_x, cell_y (grainmat's packings may be sheared)",
+    )
     ap.add_argument("--profile", type=int, default=0, help="extra steps with O.timingEnabled")
     ap.add_argument("--profile-out", default=None, help="file for yade.timing.stats() output")
     return ap.parse_args(argv)
@@ -135,7 +141,11 @@ def stress_2d(lz, t):
 def main():
     a = parse_args(sys.argv[1:])
     hdr, discs = read_packing(a.csv)
-    lx, ly, t, rho = hdr["cell_x"], hdr["cell_y"], hdr["thickness"], hdr["density"]
+    t, rho = hdr["thickness"], hdr["density"]
+    if a.cell_h:
+        hxx, hxy, hyx, hyy = (float(v) for v in a.cell_h.split(","))
+    else:
+        hxx, hxy, hyx, hyy = hdr["cell_x"], 0.0, 0.0, hdr["cell_y"]
     rmax = max(r for _, _, r in discs)
     rmin = min(r for _, _, r in discs)
     verlet = a.verlet_dist if a.verlet_dist > 0 else -a.verlet_dist * rmin
@@ -144,7 +154,7 @@ def main():
 
     O.reset()
     O.periodic = True
-    O.cell.hSize = Matrix3(lx, 0, 0, 0, ly, 0, 0, 0, lz)
+    O.cell.hSize = Matrix3(hxx, hxy, 0, hyx, hyy, 0, 0, 0, lz)
     mat = O.materials.append(
         FrictMat(young=a.young, poisson=a.nu, frictionAngle=a.phi, density=rho, label="grain")
     )
@@ -253,8 +263,7 @@ def main():
         "collider_runs": collider_runs,
         "kn_rel_err": kn_err,
         "ks_rel_err": ks_err,
-        "cell_x": h[0, 0],
-        "cell_y": h[1, 1],
+        "cell_h": [h[0, 0], h[0, 1], h[1, 0], h[1, 1]],
         "cell_z": lz,
         "thickness": t,
         "stress_first_step": stress_first,
