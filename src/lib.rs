@@ -14,8 +14,10 @@
 //! engineering shear strain, `p` and `εv` compression positive.
 
 pub mod capi;
+pub mod dem;
 pub mod error;
 pub mod material;
 pub mod math;
+pub mod rve;
 
 pub use error::{ErrorKind, GmError, GmResult};

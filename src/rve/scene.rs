@@ -1,0 +1,235 @@
+//! What an RVE models: discs, contact law, integration, packing and update settings.
+//! Every struct rejects unknown keys and has the paper's defaults (Table 1).
+
+use crate::dem::{ContactParams, IntegrationParams};
+use crate::error::{GmError, GmResult};
+use serde::{Deserialize, Serialize};
+
+/// The discs (`[rve.particles]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ParticleSpec {
+    /// Number of discs (paper: 2000).
+    pub count: usize,
+    /// Radii uniform in `[r_min, r_max]` (m; paper: 1–3 mm).
+    pub r_min: f64,
+    pub r_max: f64,
+    /// Solid density (kg/m³; paper: 2650).
+    pub density: f64,
+    /// Rod thickness `t` (m). The paper does not give it; the default (`None`) is the mean
+    /// radius, which keeps the dimensionless stiffness `Ec·r̄/(p0·t)` near 333 for Table 1 at
+    /// 300 kPa (mean overlap about 0.6 % of the radius).
+    pub thickness: Option<f64>,
+}
+
+impl Default for ParticleSpec {
+    fn default() -> Self {
+        Self {
+            count: 2000,
+            r_min: 1e-3,
+            r_max: 3e-3,
+            density: 2650.0,
+            thickness: None,
+        }
+    }
+}
+
+impl ParticleSpec {
+    pub fn mean_radius(&self) -> f64 {
+        0.5 * (self.r_min + self.r_max)
+    }
+    pub fn thickness(&self) -> f64 {
+        self.thickness.unwrap_or_else(|| self.mean_radius())
+    }
+}
+
+/// How dense the packing is made: by the friction used while compacting.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PackingState {
+    /// Frictionless compaction (densest).
+    #[default]
+    Dense,
+    /// Compaction friction 0.2.
+    Medium,
+    /// Compaction friction 1.0 (loosest).
+    Loose,
+}
+
+impl PackingState {
+    pub fn compaction_friction(self) -> f64 {
+        match self {
+            PackingState::Dense => 0.0,
+            PackingState::Medium => 0.2,
+            PackingState::Loose => 1.0,
+        }
+    }
+}
+
+/// Packing generation (`[rve.packing]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PackingSpec {
+    /// Seed of the radii and positions.
+    pub seed: u64,
+    /// Target state.
+    pub state: PackingState,
+    /// Isotropic confining pressure (Pa, compression positive; paper: 300 kPa).
+    pub p0: f64,
+    /// Friction coefficient during compaction; overrides `state` when given.
+    pub compaction_friction: Option<f64>,
+    /// Solid fraction of the initial random gas.
+    pub initial_solid_fraction: f64,
+    /// Relative tolerance on the stress `|σii + p0| / p0`.
+    pub stress_tolerance: f64,
+    /// Unbalanced-force ratio at which the packing counts as in equilibrium.
+    pub unbalanced_tolerance: f64,
+    /// Maximum strain per DEM step while compacting.
+    pub max_strain_per_step: f64,
+    /// Give up after this many DEM steps.
+    pub max_steps: u64,
+}
+
+impl Default for PackingSpec {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            state: PackingState::Dense,
+            p0: 300e3,
+            compaction_friction: None,
+            initial_solid_fraction: 0.4,
+            stress_tolerance: 0.005,
+            unbalanced_tolerance: 2e-3,
+            max_strain_per_step: 1e-4,
+            max_steps: 3_000_000,
+        }
+    }
+}
+
+impl PackingSpec {
+    pub fn compaction_friction(&self) -> f64 {
+        self.compaction_friction
+            .unwrap_or_else(|| self.state.compaction_friction())
+    }
+}
+
+/// Strain-driven update settings (`[rve.update]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UpdateSpec {
+    /// Largest strain component applied in one DEM step.
+    pub max_strain_per_step: f64,
+    /// Relaxation steps at fixed cell after the increment, at most (0: none).
+    pub relax_max_steps: u64,
+    /// Relaxation stops when the unbalanced-force ratio is below this.
+    pub unbalanced_tolerance: f64,
+    /// Above this unbalanced-force ratio after relaxation the update asks for a smaller step
+    /// (`step_ratio = 0.5`).
+    pub unbalanced_limit: f64,
+    /// Increments with a component above this get `step_ratio = soft_increment/|Δε|max`.
+    pub soft_increment: f64,
+    /// Increments with a component above this are refused (invalid input).
+    pub max_increment: f64,
+}
+
+impl Default for UpdateSpec {
+    fn default() -> Self {
+        Self {
+            max_strain_per_step: 1e-5,
+            relax_max_steps: 400,
+            unbalanced_tolerance: 0.01,
+            unbalanced_limit: 0.2,
+            soft_increment: 0.02,
+            max_increment: 0.2,
+        }
+    }
+}
+
+/// A complete RVE scene (`[rve]`).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RveScene {
+    pub particles: ParticleSpec,
+    pub contact: ContactParams,
+    pub integration: IntegrationParams,
+    pub packing: PackingSpec,
+    pub update: UpdateSpec,
+}
+
+impl RveScene {
+    /// Validate once, before any run. Refuses scenes whose mean overlap at `p0` would exceed
+    /// 5 % of the mean radius (estimate `δ/r̄ ≈ 2 p0 t / (Ec r̄)`), warns above 2 %.
+    pub fn validate(&self) -> GmResult<Vec<String>> {
+        let mut warnings = Vec::new();
+        let p = &self.particles;
+        if p.count < 2 {
+            return Err(GmError::scene("rve.particles.count must be >= 2"));
+        }
+        if !(p.r_min > 0.0 && p.r_max >= p.r_min && p.r_max.is_finite()) {
+            return Err(GmError::scene(format!(
+                "rve.particles radii must satisfy 0 < r_min <= r_max, got {} .. {}",
+                p.r_min, p.r_max
+            )));
+        }
+        if !(p.density > 0.0 && p.density.is_finite()) {
+            return Err(GmError::scene("rve.particles.density must be > 0"));
+        }
+        if let Some(t) = p.thickness {
+            if !(t > 0.0 && t.is_finite()) {
+                return Err(GmError::scene("rve.particles.thickness must be > 0"));
+            }
+        }
+        self.contact.validate()?;
+        self.integration.validate()?;
+        let k = &self.packing;
+        if !(k.p0 > 0.0 && k.p0.is_finite()) {
+            return Err(GmError::scene(
+                "rve.packing.p0 must be > 0 Pa (compression positive)",
+            ));
+        }
+        if !(k.initial_solid_fraction > 0.05 && k.initial_solid_fraction < 0.6) {
+            return Err(GmError::scene(
+                "rve.packing.initial_solid_fraction must be in (0.05, 0.6)",
+            ));
+        }
+        if let Some(f) = k.compaction_friction {
+            if !(f >= 0.0 && f.is_finite()) {
+                return Err(GmError::scene(
+                    "rve.packing.compaction_friction must be >= 0",
+                ));
+            }
+        }
+        let u = &self.update;
+        if !(u.max_strain_per_step > 0.0 && u.max_strain_per_step < 1e-2) {
+            return Err(GmError::scene(
+                "rve.update.max_strain_per_step must be in (0, 1e-2)",
+            ));
+        }
+        if !(u.soft_increment > 0.0 && u.max_increment >= u.soft_increment) {
+            return Err(GmError::scene(
+                "rve.update needs 0 < soft_increment <= max_increment",
+            ));
+        }
+        let ratio = self.overlap_estimate();
+        if ratio > 0.05 {
+            return Err(GmError::scene(format!(
+                "the contacts are too soft for p0: estimated mean overlap 2·p0·t/(Ec·r̄) = {:.1} % of the mean radius \
+                 (> 5 %); raise rve.contact.ec or lower rve.particles.thickness or rve.packing.p0",
+                100.0 * ratio
+            )));
+        }
+        if ratio > 0.02 {
+            warnings.push(format!(
+                "estimated mean overlap at p0 is {:.1} % of the mean radius (> 2 %): results depend on contact softness",
+                100.0 * ratio
+            ));
+        }
+        Ok(warnings)
+    }
+
+    /// Estimated mean overlap over mean radius at `p0`: `2 p0 t / (Ec r̄)`.
+    pub fn overlap_estimate(&self) -> f64 {
+        2.0 * self.packing.p0 * self.particles.thickness()
+            / (self.contact.ec * self.particles.mean_radius())
+    }
+}
