@@ -29,7 +29,7 @@ const PAIR_CHUNK: usize = 2048;
 /// Discs per work chunk.
 const DISC_CHUNK: usize = 1024;
 /// Below this many pairs the step runs on the calling thread even when threads > 1.
-const PARALLEL_MIN_PAIRS: usize = 4 * PAIR_CHUNK;
+pub const PARALLEL_MIN_PAIRS: usize = 4 * PAIR_CHUNK;
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Assembly {
@@ -63,10 +63,17 @@ pub struct Assembly {
     /// Run the step on the current rayon pool when `> 1` (results do not depend on it).
     #[serde(skip, default = "one")]
     pub threads: usize,
+    /// Smallest Verlet list for which the step runs in parallel (results do not depend on it).
+    #[serde(skip, default = "parallel_min_pairs")]
+    pub parallel_min_pairs: usize,
 }
 
 fn one() -> usize {
     1
+}
+
+fn parallel_min_pairs() -> usize {
+    PARALLEL_MIN_PAIRS
 }
 
 const J_ROLE: u32 = 1 << 31;
@@ -134,6 +141,7 @@ impl Assembly {
             steps: 0,
             rebuilds: 0,
             threads: 1,
+            parallel_min_pairs: PARALLEL_MIN_PAIRS,
         };
         a.particles.set_mass(density, thickness);
         a.dt = a.critical_dt() * a.integration.dt_factor;
@@ -258,7 +266,7 @@ impl Assembly {
             nu_c: self.contact.nu_c,
             mu: self.contact.mu(),
         };
-        let parallel = self.threads > 1 && self.pairs.len() >= PARALLEL_MIN_PAIRS;
+        let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let chunks: Vec<[f64; 4]> = if parallel {
             self.pairs
                 .par_chunks(PAIR_CHUNK)
@@ -371,7 +379,7 @@ impl Assembly {
             }
             vmax2
         };
-        let parallel = self.threads > 1 && self.pairs.len() >= PARALLEL_MIN_PAIRS;
+        let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let fold = |a: f64, b: f64| {
             if a.is_nan() || b.is_nan() {
                 f64::NAN

@@ -50,7 +50,7 @@ pub fn check_cell_size(p: &Particles, cell: &PeriodicCell, skin: f64) -> GmResul
     let cutoff = 2.0 * p.max_radius() + skin;
     let (w1, w2) = cell.widths();
     let w = w1.min(w2);
-    if !(w >= 2.0 * cutoff) {
+    if w.is_nan() || w < 2.0 * cutoff {
         return Err(GmError::rve(format!(
             "periodic cell too small for its largest disc: width {w:.4e} m < 2·(2·r_max + skin) = {:.4e} m \
              (use more discs, smaller radii or a less distorted cell)",

@@ -7,6 +7,7 @@
 //! drops `s1`. Conventions are those of [`crate::math`] (tension positive, Voigt xx, yy, xy with
 //! engineering shear, tangent `D[i][j] = ∂σ_i/∂ε_j` row-major).
 
+pub mod dem;
 pub mod elastic;
 
 use crate::error::{GmError, GmResult};
@@ -83,8 +84,10 @@ pub trait Model: Send + Sync {
 /// Closed-form law or DEM RVE, chosen by `kind`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case")]
+#[allow(clippy::large_enum_variant)]
 pub enum LawScene {
     LinearElastic(elastic::LinearElasticParams),
+    DemRve(dem::DemRveParams),
 }
 
 /// The material scene given to `gm_model_new` (TOML or JSON). Unknown keys are an error.
@@ -118,6 +121,11 @@ pub fn model_from_text(text: &str) -> GmResult<Box<dyn Model>> {
 pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
     match &scene.law {
         LawScene::LinearElastic(p) => Ok(Box::new(elastic::LinearElastic::new(
+            p.clone(),
+            scene.tangent,
+            scene.threads,
+        )?)),
+        LawScene::DemRve(p) => Ok(Box::new(dem::DemRve::new(
             p.clone(),
             scene.tangent,
             scene.threads,

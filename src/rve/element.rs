@@ -85,11 +85,16 @@ impl Record {
 /// Summary of an element test.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ElementSummary {
+    /// Void ratio at the start.
     pub e0: f64,
+    /// Peak of q/p smoothed over ±0.5 % strain, and the strain where it occurs.
     pub peak_q_over_p: f64,
     pub axial_strain_at_peak: f64,
+    /// Mean q/p over the last 20 % of the test (residual value).
     pub final_q_over_p: f64,
+    /// Final εv (compression positive: negative means net dilation).
     pub final_volumetric_strain: f64,
+    /// Largest εv reached (compression positive).
     pub max_contraction: f64,
     pub dem_steps: u64,
     pub wall_s: f64,
@@ -136,7 +141,7 @@ pub fn run_element_test(
     let steps0 = a.steps;
     let e0 = homogenize(a).void_ratio;
     let mut rows = vec![record(a, 0, &h_start)];
-    let mut servo = Servo::new(a, 0.3, rate);
+    let mut servo = Servo::new(a, 1.0, rate);
     let every = record_every.max(1);
     match *test {
         ElementTest::Biaxial {
@@ -222,23 +227,44 @@ pub fn run_element_test(
             }
         }
     }
+    // q/p smoothed over a window of 1 % axial (or major) strain, so that the peak is the
+    // material's and not one stick-slip event; the residual is the mean over the last 20 %.
+    let measure = |r: &Record| -> f64 { r.strain.iter().fold(0.0f64, |m, v| m.max(v.abs())) };
+    let ratio: Vec<f64> = rows
+        .iter()
+        .map(|r| if r.p > 0.0 { r.q / r.p } else { 0.0 })
+        .collect();
+    let strain: Vec<f64> = rows.iter().map(measure).collect();
+    let total = strain.last().copied().unwrap_or(0.0);
+    let window = 0.005;
     let mut peak = 0.0;
     let mut at_peak = 0.0;
-    let mut max_contraction = 0.0f64;
-    for r in &rows {
-        let ratio = if r.p > 0.0 { r.q / r.p } else { 0.0 };
-        if ratio > peak {
-            peak = ratio;
-            at_peak = -r.strain[1];
+    for k in 0..rows.len() {
+        let (mut sum, mut cnt) = (0.0, 0);
+        for m in 0..rows.len() {
+            if (strain[m] - strain[k]).abs() <= window {
+                sum += ratio[m];
+                cnt += 1;
+            }
         }
-        max_contraction = max_contraction.max(r.eps_v);
+        let avg = sum / cnt as f64;
+        if avg > peak {
+            peak = avg;
+            at_peak = strain[k];
+        }
     }
+    let tail: Vec<f64> = (0..rows.len())
+        .filter(|&k| strain[k] >= 0.8 * total)
+        .map(|k| ratio[k])
+        .collect();
+    let residual = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
+    let max_contraction = rows.iter().fold(0.0f64, |m, r| m.max(r.eps_v));
     let last = rows.last().unwrap();
     let summary = ElementSummary {
         e0,
         peak_q_over_p: peak,
         axial_strain_at_peak: at_peak,
-        final_q_over_p: if last.p > 0.0 { last.q / last.p } else { 0.0 },
+        final_q_over_p: residual,
         final_volumetric_strain: last.eps_v,
         max_contraction,
         dem_steps: a.steps - steps0,

@@ -50,9 +50,9 @@ pub enum PackingState {
     /// Frictionless compaction (densest).
     #[default]
     Dense,
-    /// Compaction friction 0.2.
+    /// Compaction friction 0.1.
     Medium,
-    /// Compaction friction 1.0 (loosest).
+    /// Compaction friction 10 (loosest).
     Loose,
 }
 
@@ -60,8 +60,8 @@ impl PackingState {
     pub fn compaction_friction(self) -> f64 {
         match self {
             PackingState::Dense => 0.0,
-            PackingState::Medium => 0.2,
-            PackingState::Loose => 1.0,
+            PackingState::Medium => 0.1,
+            PackingState::Loose => 10.0,
         }
     }
 }

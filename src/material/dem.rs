@@ -1,0 +1,326 @@
+//! The DEM RVE as a constitutive model (`kind = "dem_rve"`): one periodic disc assembly per
+//! material point, driven by the point's strain increment (paper: "Solution procedure").
+//!
+//! ```toml
+//! [law]
+//! kind = "dem_rve"
+//! points = "identical"      # identical: every point copies one packing prepared at model
+//!                           # creation (the paper); seeded: each point packs its own with
+//!                           # seed = rve.packing.seed + point_id
+//! # packing_file = "out/packing.json"   # optional: a packing written by `grainmat pack`
+//! consistent_perturbation = 1e-4        # strain of the perturbations of the consistent tangent
+//! [law.rve.particles]
+//! count = 400
+//! ```
+//!
+//! Signs: tension positive; the state variables `p`, `eps_v` are compression positive.
+
+use super::{check_increment, MaterialPoint, Model, Response, TangentKind};
+use crate::dem::Assembly;
+use crate::error::{ErrorKind, GmError, GmResult};
+use crate::math::{deviatoric_strain, volumetric_strain, Voigt, Voigt33};
+use crate::rve::driver::strain_update;
+use crate::rve::homogenize::{elastic_tangent, homogenize, Homogenized};
+use crate::rve::{generate, RveScene, UpdateSpec};
+use serde::{Deserialize, Serialize};
+
+/// How points get their packing.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PointMode {
+    #[default]
+    Identical,
+    Seeded,
+}
+
+/// Parameters of the `dem_rve` law.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DemRveParams {
+    #[serde(default)]
+    pub points: PointMode,
+    #[serde(default)]
+    pub packing_file: Option<String>,
+    #[serde(default = "default_perturbation")]
+    pub consistent_perturbation: f64,
+    #[serde(default)]
+    pub rve: RveScene,
+}
+
+fn default_perturbation() -> f64 {
+    1e-4
+}
+
+/// Names of the state variables, in order.
+pub const STATE_NAMES: [&str; 20] = [
+    "p",
+    "q",
+    "eps_v",
+    "eps_q",
+    "void_ratio",
+    "coordination",
+    "coordination_nonrattler",
+    "fabric_xx",
+    "fabric_yy",
+    "fabric_xy",
+    "Fa",
+    "unbalanced",
+    "dem_steps",
+    "contacts",
+    "sliding_fraction",
+    "kinetic_energy",
+    "stress_antisym",
+    "strain_xx",
+    "strain_yy",
+    "gamma_xy",
+];
+
+/// The model: scene plus (for identical points) the prepared packing.
+pub struct DemRve {
+    params: DemRveParams,
+    tangent: TangentKind,
+    threads: usize,
+    template: Option<Assembly>,
+}
+
+impl DemRve {
+    /// Validate the scene and, for identical points, prepare the packing once (from
+    /// `packing_file` or by generation). Generation of a 2000-disc packing takes seconds.
+    pub fn new(params: DemRveParams, tangent: TangentKind, threads: usize) -> GmResult<Self> {
+        params.rve.validate()?;
+        if !(params.consistent_perturbation > 0.0 && params.consistent_perturbation < 1e-2) {
+            return Err(GmError::scene(
+                "law.consistent_perturbation must be in (0, 1e-2)",
+            ));
+        }
+        let template = match (&params.packing_file, params.points) {
+            (Some(path), _) => Some(load_packing_file(path)?),
+            (None, PointMode::Identical) => Some(generate(&params.rve, &mut |_, _| {})?.0),
+            (None, PointMode::Seeded) => None,
+        };
+        Ok(Self {
+            params,
+            tangent,
+            threads,
+            template,
+        })
+    }
+
+    fn point_from(&self, assembly: Assembly) -> DemPoint {
+        let h = homogenize(&assembly);
+        DemPoint {
+            spec: self.params.rve.update.clone(),
+            tangent: self.tangent,
+            perturbation: self.params.consistent_perturbation,
+            committed: DemState {
+                steps0: assembly.steps,
+                assembly,
+                strain: [0.0; 3],
+                homog: h,
+            },
+            trial: None,
+        }
+    }
+}
+
+/// Read a packing written by `grainmat pack` (JSON of an [`Assembly`]).
+pub fn load_packing_file(path: &str) -> GmResult<Assembly> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| GmError::new(ErrorKind::Io, format!("packing_file {path}: {e}")))?;
+    let a: Assembly = serde_json::from_str(&text).map_err(|e| {
+        GmError::scene(format!(
+            "packing_file {path} is not a grainmat packing: {e}"
+        ))
+    })?;
+    Ok(a)
+}
+
+#[derive(Clone, Serialize, Deserialize)]
+struct DemState {
+    assembly: Assembly,
+    /// Accumulated applied strain (Voigt, engineering shear).
+    strain: Voigt,
+    homog: Homogenized,
+    /// DEM step count of the assembly when the point was created.
+    steps0: u64,
+}
+
+struct DemPoint {
+    spec: UpdateSpec,
+    tangent: TangentKind,
+    perturbation: f64,
+    committed: DemState,
+    trial: Option<DemState>,
+}
+
+impl DemPoint {
+    fn latest(&self) -> &DemState {
+        self.trial.as_ref().unwrap_or(&self.committed)
+    }
+
+    /// Update with an explicit tangent kind.
+    pub fn update_kind(&mut self, dstrain: &Voigt, kind: TangentKind) -> GmResult<Response> {
+        check_increment(dstrain, self.spec.max_increment)?;
+        let mut trial = self.committed.clone();
+        let out = strain_update(&mut trial.assembly, dstrain, 0.0, &self.spec)?;
+        for k in 0..3 {
+            trial.strain[k] += dstrain[k];
+        }
+        trial.homog = homogenize(&trial.assembly);
+        let stress = trial.homog.stress;
+        if !crate::math::all_finite(&stress) {
+            return Err(GmError::rve("RVE stress became non-finite"));
+        }
+        let tangent = match kind {
+            TangentKind::Elastic => elastic_tangent(&trial.assembly),
+            TangentKind::Secant => self.secant(&trial, dstrain),
+            TangentKind::Consistent => self.perturbed_tangent(&trial)?,
+        };
+        let gmax = dstrain.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let mut step_ratio: f64 = 1.0;
+        if gmax > self.spec.soft_increment {
+            step_ratio = step_ratio.min(self.spec.soft_increment / gmax);
+        }
+        if out.unbalanced > self.spec.unbalanced_limit {
+            step_ratio = step_ratio.min(0.5);
+        }
+        if trial.homog.contacts == 0 {
+            step_ratio = step_ratio.min(0.5);
+        }
+        self.trial = Some(trial);
+        Ok(Response {
+            stress,
+            tangent,
+            step_ratio,
+        })
+    }
+
+    /// Eq. 9 scaled so that it reproduces the work of the increment: `s·D9` with
+    /// `s = (Δσ·Δε)/(Δε·D9·Δε)` clamped to [0.01, 1]; Eq. 9 itself for a zero increment.
+    fn secant(&self, trial: &DemState, dstrain: &Voigt) -> Voigt33 {
+        let d9 = elastic_tangent(&trial.assembly);
+        let ds: Vec<f64> = (0..3)
+            .map(|k| trial.homog.stress[k] - self.committed.homog.stress[k])
+            .collect();
+        let num: f64 = (0..3).map(|k| ds[k] * dstrain[k]).sum();
+        let dd = crate::math::mat_vec(&d9, dstrain);
+        let den: f64 = (0..3).map(|k| dd[k] * dstrain[k]).sum();
+        if den <= 0.0 {
+            return d9;
+        }
+        let s = (num / den).clamp(0.01, 1.0);
+        d9.map(|row| row.map(|v| v * s))
+    }
+
+    /// Forward-difference tangent about the trial state: each column is the relaxed stress
+    /// change for a perturbation `h` of one strain component, divided by `h`.
+    fn perturbed_tangent(&self, trial: &DemState) -> GmResult<Voigt33> {
+        let h = self.perturbation;
+        let mut d = [[0.0; 3]; 3];
+        for k in 0..3 {
+            let mut a = trial.assembly.clone();
+            let mut de = [0.0; 3];
+            de[k] = h;
+            strain_update(&mut a, &de, 0.0, &self.spec)?;
+            let s = a.stress();
+            for i in 0..3 {
+                d[i][k] = (s[i] - trial.homog.stress[i]) / h;
+            }
+        }
+        Ok(d)
+    }
+}
+
+impl MaterialPoint for DemPoint {
+    fn update(&mut self, dstrain: &Voigt) -> GmResult<Response> {
+        self.update_kind(dstrain, self.tangent)
+    }
+    fn commit(&mut self) {
+        if let Some(t) = self.trial.take() {
+            self.committed = t;
+        }
+    }
+    fn revert(&mut self) {
+        self.trial = None;
+    }
+    fn state(&self) -> Vec<f64> {
+        let s = self.latest();
+        let h = &s.homog;
+        vec![
+            h.p,
+            h.q,
+            volumetric_strain(&s.strain),
+            deviatoric_strain(&s.strain),
+            h.void_ratio,
+            h.coordination,
+            h.coordination_nonrattler,
+            h.fabric[0],
+            h.fabric[1],
+            h.fabric[2],
+            h.fa,
+            h.unbalanced,
+            (s.assembly.steps - s.steps0) as f64,
+            h.contacts as f64,
+            h.sliding_fraction,
+            h.kinetic_energy,
+            h.stress_antisym,
+            s.strain[0],
+            s.strain[1],
+            s.strain[2],
+        ]
+    }
+    fn stress(&self) -> Voigt {
+        self.latest().homog.stress
+    }
+    fn save_payload(&self) -> GmResult<Vec<u8>> {
+        postcard::to_stdvec(&self.committed)
+            .map_err(|e| GmError::new(ErrorKind::Internal, format!("dem_rve save: {e}")))
+    }
+    fn particles(&self) -> Vec<[f64; 3]> {
+        let p = &self.latest().assembly.particles;
+        (0..p.len()).map(|k| [p.x[k], p.y[k], p.r[k]]).collect()
+    }
+    fn contacts(&self) -> Vec<[f64; 5]> {
+        let a = &self.latest().assembly;
+        let mut out = Vec::new();
+        a.for_each_contact(|c| {
+            let (x1, y1) = (a.particles.x[c.i], a.particles.y[c.i]);
+            out.push([x1, y1, x1 + c.d[0], y1 + c.d[1], c.fn_]);
+        });
+        out
+    }
+}
+
+impl Model for DemRve {
+    fn law(&self) -> &'static str {
+        "dem_rve"
+    }
+    fn state_names(&self) -> Vec<&'static str> {
+        STATE_NAMES.to_vec()
+    }
+    fn init_point(&self, point_id: u64) -> GmResult<Box<dyn MaterialPoint>> {
+        let assembly = match &self.template {
+            Some(a) => a.clone(),
+            None => {
+                let mut scene = self.params.rve.clone();
+                scene.packing.seed = scene.packing.seed.wrapping_add(point_id);
+                generate(&scene, &mut |_, _| {})?.0
+            }
+        };
+        Ok(Box::new(self.point_from(assembly)))
+    }
+    fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
+        let committed: DemState = postcard::from_bytes(payload).map_err(|e| {
+            GmError::new(
+                ErrorKind::CorruptData,
+                format!("dem_rve point payload: {e}"),
+            )
+        })?;
+        let mut p = self.point_from(committed.assembly.clone());
+        p.committed = committed;
+        Ok(Box::new(p))
+    }
+    fn threads(&self) -> usize {
+        self.threads
+    }
+}

@@ -1,0 +1,113 @@
+//! The paper's Fig. 1 behaviour at CI size: drained biaxial compression from 300 kPa of dense,
+//! medium and loose 400-disc RVEs.
+
+use grainmat::rve::element::{run_element_test, ElementSummary, ElementTest};
+use grainmat::rve::{generate, PackingState, RveScene};
+
+fn biaxial(state: PackingState, seed: u64) -> ElementSummary {
+    let mut scene = RveScene::default();
+    scene.particles.count = 400;
+    scene.packing.state = state;
+    scene.packing.seed = seed;
+    let (mut a, rep) = generate(&scene, &mut |_, _| {}).unwrap();
+    let test = ElementTest::Biaxial {
+        axial_strain: 0.12,
+        confining: 300e3,
+    };
+    let (rows, s) = run_element_test(&mut a, &test, 1e-5, 200, &mut |_, _| {}).unwrap();
+    assert_eq!(s.e0, rep.e0);
+    // Drained: the lateral stress is held at −300 kPa, within 1 % on average and 8 % at any
+    // record (a 400-disc RVE fluctuates).
+    let errs: Vec<f64> = rows[1..]
+        .iter()
+        .map(|r| (r.stress[0] + 300e3).abs() / 300e3)
+        .collect();
+    let mean_err = errs.iter().sum::<f64>() / errs.len() as f64;
+    assert!(mean_err < 0.01, "mean lateral stress error {mean_err}");
+    assert!(
+        errs.iter().all(|e| *e < 0.08),
+        "lateral stress error up to {:?}",
+        errs.iter().cloned().fold(0.0, f64::max)
+    );
+    eprintln!("{state:?} seed {seed}: {s:?}");
+    s
+}
+
+#[test]
+fn dense_peaks_and_dilates_loose_contracts_without_peak_medium_between() {
+    let mut dense = Vec::new();
+    let mut medium = Vec::new();
+    let mut loose = Vec::new();
+    for seed in [1, 2] {
+        dense.push(biaxial(PackingState::Dense, seed));
+        medium.push(biaxial(PackingState::Medium, seed));
+        loose.push(biaxial(PackingState::Loose, seed));
+    }
+    let mean = |v: &[ElementSummary], f: fn(&ElementSummary) -> f64| {
+        v.iter().map(f).sum::<f64>() / v.len() as f64
+    };
+    for d in &dense {
+        // A clear peak above the residual value, reached early, and net dilation.
+        assert!(d.peak_q_over_p > 1.2 * d.final_q_over_p, "dense: {d:?}");
+        assert!(d.axial_strain_at_peak < 0.04, "dense: {d:?}");
+        assert!(d.final_volumetric_strain < -0.02, "dense dilates: {d:?}");
+    }
+    for l in &loose {
+        // No marked peak: q/p hardens to its maximum only at large strain (or barely exceeds
+        // the residual), and the sample contracts first.
+        assert!(
+            l.axial_strain_at_peak > 0.04 || l.peak_q_over_p < 1.1 * l.final_q_over_p,
+            "loose: {l:?}"
+        );
+        assert!(l.max_contraction > 0.003, "loose contracts: {l:?}");
+    }
+    let e0 = |s: &ElementSummary| s.e0;
+    let peak = |s: &ElementSummary| s.peak_q_over_p;
+    let dil = |s: &ElementSummary| -s.final_volumetric_strain;
+    assert!(mean(&dense, e0) < mean(&medium, e0) && mean(&medium, e0) < mean(&loose, e0));
+    assert!(mean(&dense, peak) > mean(&medium, peak) && mean(&medium, peak) > mean(&loose, peak));
+    assert!(mean(&dense, dil) > mean(&medium, dil) && mean(&medium, dil) > mean(&loose, dil));
+}
+
+#[test]
+fn packing_is_deterministic_and_reports_its_state() {
+    let mut scene = RveScene::default();
+    scene.particles.count = 200;
+    let (a, r1) = generate(&scene, &mut |_, _| {}).unwrap();
+    let (b, r2) = generate(&scene, &mut |_, _| {}).unwrap();
+    assert_eq!(r1.e0.to_bits(), r2.e0.to_bits());
+    assert_eq!(
+        postcard::to_stdvec(&a).unwrap(),
+        postcard::to_stdvec(&b).unwrap()
+    );
+    // At p0 within the tolerance, in equilibrium, with the working friction.
+    let s = a.stress();
+    assert!((s[0] + 300e3).abs() < 0.005 * 300e3 && (s[1] + 300e3).abs() < 0.005 * 300e3);
+    assert!(r1.state.unbalanced < 2e-3);
+    assert_eq!(a.contact.friction_angle, 0.5);
+    assert!(
+        r1.e0 > 0.1 && r1.e0 < 0.3,
+        "2D disc packing void ratio {}",
+        r1.e0
+    );
+    assert!(r1.state.mean_overlap_ratio < 0.02);
+    // A different seed gives a different packing.
+    scene.packing.seed = 2;
+    let (c, _) = generate(&scene, &mut |_, _| {}).unwrap();
+    assert_ne!(a.particles.x, c.particles.x);
+}
+
+#[test]
+fn bad_scenes_are_refused_with_the_reason() {
+    let mut scene = RveScene::default();
+    scene.contact.ec = 1e5; // far too soft for 300 kPa
+    let e = scene.validate().unwrap_err();
+    assert!(e.message.contains("overlap"), "{}", e.message);
+    let e = grainmat::error::parse_scene::<RveScene>("[particles]\ncount = 10\nradius = 3\n")
+        .unwrap_err();
+    assert!(e.message.contains("radius"), "{}", e.message);
+    let mut scene = RveScene::default();
+    scene.particles.count = 3; // a cell of 3 discs cannot hold a 6 mm disc twice its cutoff
+    let e = generate(&scene, &mut |_, _| {}).unwrap_err();
+    assert!(e.message.contains("too small"), "{}", e.message);
+}
