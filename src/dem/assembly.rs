@@ -52,6 +52,10 @@ pub struct Assembly {
     /// the pairs where it is the second disc `j`.
     adj_start: Vec<u32>,
     adj: Vec<u32>,
+    /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft)` (N), in adjacency order.
+    /// Derived from `forces`; not saved (a gather rebuilds it bitwise).
+    #[serde(skip)]
+    disc_sums: Vec<[f64; 3]>,
     h_build_inv: Mat2,
     disp_bound: f64,
     /// Affine velocity gradient of the last step (1/s).
@@ -135,6 +139,7 @@ impl Assembly {
             forces: Vec::new(),
             adj_start: Vec::new(),
             adj: Vec::new(),
+            disc_sums: Vec::new(),
             h_build_inv: Mat2::identity(),
             disp_bound: 0.0,
             lvel: Mat2::zeros(),
@@ -178,6 +183,25 @@ impl Assembly {
         }
         self.evaluate_forces(0.0);
         Ok(())
+    }
+
+    /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, history, forces,
+    /// adjacency.
+    pub fn heap_bytes(&self) -> usize {
+        let p = &self.particles;
+        let f64s = p.x.capacity()
+            + p.y.capacity()
+            + p.vx.capacity()
+            + p.vy.capacity()
+            + p.omega.capacity()
+            + p.r.capacity()
+            + p.inv_m.capacity()
+            + p.inv_i.capacity()
+            + self.hist.capacity();
+        8 * f64s
+            + self.pairs.capacity() * std::mem::size_of::<Pair>()
+            + self.forces.capacity() * std::mem::size_of::<PairForce>()
+            + 4 * (self.adj.capacity() + self.adj_start.capacity())
     }
 
     /// Number of Verlet pairs.
@@ -267,19 +291,32 @@ impl Assembly {
             mu: self.contact.mu(),
         };
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
+        let n = self.particles.len();
+        self.disc_sums.clear();
+        self.disc_sums.resize(n, [0.0; 3]);
         let chunks: Vec<[f64; 4]> = if parallel {
-            self.pairs
+            // Pair forces in parallel, then each disc gathers its pairs in pair order.
+            let chunks = self
+                .pairs
                 .par_chunks(PAIR_CHUNK)
                 .zip(self.hist.par_chunks_mut(PAIR_CHUNK))
                 .zip(self.forces.par_chunks_mut(PAIR_CHUNK))
-                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS>(&k, q, h, o))
-                .collect()
+                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
+                .collect();
+            let (forces, adj_start, adj) = (&self.forces, &self.adj_start, &self.adj);
+            self.disc_sums
+                .par_chunks_mut(DISC_CHUNK)
+                .enumerate()
+                .for_each(|(c, sums)| gather(sums, c * DISC_CHUNK, forces, adj_start, adj));
+            chunks
         } else {
+            // One pass: pair forces and their scatter into the disc sums.
+            let disc = &mut self.disc_sums;
             self.pairs
                 .chunks(PAIR_CHUNK)
                 .zip(self.hist.chunks_mut(PAIR_CHUNK))
                 .zip(self.forces.chunks_mut(PAIR_CHUNK))
-                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS>(&k, q, h, o))
+                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS, true>(&k, q, h, o, disc))
                 .collect()
         };
         let mut acc = [0.0; 4];
@@ -306,6 +343,12 @@ impl Assembly {
     }
 
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
+        if self.disc_sums.len() != self.particles.len() {
+            // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
+            let mut sums = vec![[0.0; 3]; self.particles.len()];
+            gather(&mut sums, 0, &self.forces, &self.adj_start, &self.adj);
+            self.disc_sums = sums;
+        }
         let dt = self.dt;
         let m = h_new * self.cell.inverse();
         let spin = 0.5 * ((m[(1, 0)] - m[(0, 1)]) / dt);
@@ -331,9 +374,7 @@ impl Assembly {
     fn integrate(&mut self, m: &Mat2, spin: f64) -> f64 {
         let dt = self.dt;
         let alpha = self.contact.damping;
-        let forces = &self.forces;
-        let adj_start = &self.adj_start;
-        let adj = &self.adj;
+        let sums = &self.disc_sums;
         let p = &mut self.particles;
         let (m00, m01, m10, m11) = (m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
         let kernel = |base: usize,
@@ -349,18 +390,7 @@ impl Assembly {
             let mut vmax2 = 0.0f64;
             for l in 0..x.len() {
                 let k = base + l;
-                let (mut fx, mut fy, mut tq) = (0.0, 0.0, 0.0);
-                for &e in &adj[adj_start[k] as usize..adj_start[k + 1] as usize] {
-                    let f = &forces[(e & !J_ROLE) as usize];
-                    if e & J_ROLE == 0 {
-                        fx += f.fx;
-                        fy += f.fy;
-                    } else {
-                        fx -= f.fx;
-                        fy -= f.fy;
-                    }
-                    tq += f.ft;
-                }
+                let [mut fx, mut fy, mut tq] = sums[k];
                 tq *= r[l];
                 let wf = om[l] - spin;
                 fx -= alpha * fx.abs() * sign(vx[l]);
@@ -372,10 +402,9 @@ impl Assembly {
                 let (x0, y0) = (x[l], y[l]);
                 x[l] = m00 * x0 + m01 * y0 + vx[l] * dt;
                 y[l] = m10 * x0 + m11 * y0 + vy[l] * dt;
-                vmax2 = vmax2.max(vx[l] * vx[l] + vy[l] * vy[l]);
-                if !(vx[l].is_finite() && vy[l].is_finite() && om[l].is_finite()) {
-                    vmax2 = f64::NAN;
-                }
+                // NaN-propagating maximum: a non-finite velocity poisons vmax2.
+                let v2 = vx[l] * vx[l] + vy[l] * vy[l] + 0.0 * om[l];
+                vmax2 = if v2 > vmax2 || v2.is_nan() { v2 } else { vmax2 };
             }
             vmax2
         };
@@ -493,13 +522,34 @@ impl Assembly {
     }
 }
 
-#[inline]
-fn sign(v: f64) -> f64 {
-    if v > 0.0 {
-        1.0
-    } else if v < 0.0 {
-        -1.0
-    } else {
-        0.0
+/// Sum the pair forces of discs `base..base + sums.len()` in pair order (the order of the
+/// sorted adjacency), which is also the order of the serial scatter: bitwise the same sums.
+fn gather(
+    sums: &mut [[f64; 3]],
+    base: usize,
+    forces: &[PairForce],
+    adj_start: &[u32],
+    adj: &[u32],
+) {
+    for (l, s) in sums.iter_mut().enumerate() {
+        let d = base + l;
+        *s = [0.0; 3];
+        for &e in &adj[adj_start[d] as usize..adj_start[d + 1] as usize] {
+            let f = &forces[(e & !J_ROLE) as usize];
+            if e & J_ROLE == 0 {
+                s[0] += f.fx;
+                s[1] += f.fy;
+            } else {
+                s[0] += -f.fx;
+                s[1] += -f.fy;
+            }
+            s[2] += f.ft;
+        }
     }
+}
+
+/// Sign of `v` (0 for 0), branch-free.
+#[inline(always)]
+fn sign(v: f64) -> f64 {
+    (v > 0.0) as i32 as f64 - (v < 0.0) as i32 as f64
 }

@@ -42,12 +42,17 @@ pub struct Kinematics<'a> {
 /// Evaluate forces of the pairs `pairs` (a chunk of the Verlet list), updating their
 /// tangential history `hist` and writing `out`. Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy)
 /// when `WITH_STRESS`, else zeros.
+///
+/// With `SCATTER` the per-disc sums `(Σfx, Σfy, Σft)` are accumulated into `disc` as well,
+/// in pair order: the same order in which a gather over the sorted adjacency adds them, so
+/// both give bitwise the same sums.
 #[inline]
-pub fn evaluate_chunk<const WITH_STRESS: bool>(
+pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     k: &Kinematics<'_>,
     pairs: &[Pair],
     hist: &mut [f64],
     out: &mut [PairForce],
+    disc: &mut [[f64; 3]],
 ) -> [f64; 4] {
     let p = k.p;
     let h = &k.cell.h;
@@ -66,25 +71,21 @@ pub fn evaluate_chunk<const WITH_STRESS: bool>(
         let dx = p.x[j] + h00 * sx + h01 * sy - p.x[i];
         let dy = p.y[j] + h10 * sx + h11 * sy - p.y[i];
         let d2 = dx * dx + dy * dy;
-        if d2 >= q.rsum * q.rsum {
-            *ft_hist = 0.0;
-            *o = PairForce::default();
-            continue;
-        }
-        let d = d2.sqrt();
+        // Branch-free: pairs of the Verlet list that do not touch get zero force and history
+        // (most pairs touch, and a mispredicted branch costs more than the arithmetic).
+        let touch = d2 < q.rsum * q.rsum;
+        let d = d2.sqrt().max(1e-300);
         let inv_d = 1.0 / d;
         let nx = dx * inv_d;
         let ny = dy * inv_d;
-        let fnrm = q.kn * (q.rsum - d);
+        let fnrm = if touch { q.kn * (q.rsum - d) } else { 0.0 };
         // Relative velocity of the contact points (j minus i), tangential component.
         let rvx = p.vx[j] - p.vx[i] + l00 * dx + l01 * dy;
         let rvy = p.vy[j] - p.vy[i] + l10 * dx + l11 * dy;
         let vt = -rvx * ny + rvy * nx - (p.omega[i] * p.r[i] + p.omega[j] * p.r[j]);
-        let mut ft = *ft_hist + k.nu_c * q.kn * vt * k.dt;
+        let trial = *ft_hist + k.nu_c * q.kn * vt * k.dt;
         let cap = k.mu * fnrm;
-        if ft.abs() > cap {
-            ft = cap.copysign(ft);
-        }
+        let ft = if touch { trial.clamp(-cap, cap) } else { 0.0 };
         *ft_hist = ft;
         let fx = -fnrm * nx - ft * ny;
         let fy = -fnrm * ny + ft * nx;
@@ -94,6 +95,16 @@ pub fn evaluate_chunk<const WITH_STRESS: bool>(
             ft,
             fn_: fnrm,
         };
+        if SCATTER {
+            let a = &mut disc[i];
+            a[0] += fx;
+            a[1] += fy;
+            a[2] += ft;
+            let b = &mut disc[j];
+            b[0] += -fx;
+            b[1] += -fy;
+            b[2] += ft;
+        }
         if WITH_STRESS {
             acc[0] += fx * dx;
             acc[1] += fx * dy;
