@@ -302,10 +302,13 @@ fn eq9_tangent_matches_finite_difference_of_affine_response() {
         ..Default::default()
     };
     let h = 1e-7;
+    // Reference: the same single DEM step at a fixed cell, so that the motion the residual
+    // unbalanced forces cause within one step cancels out of the difference.
     let s0 = {
         let mut a = base.clone();
         a.stop_motion();
-        strain_update(&mut a, &[0.0; 3], 0.0, &spec).unwrap();
+        let h = a.cell.h;
+        a.step(&h).unwrap();
         a.stress()
     };
     for k in 0..3 {
@@ -319,9 +322,8 @@ fn eq9_tangent_matches_finite_difference_of_affine_response() {
         let scale = d9[k][k].abs();
         for i in 0..3 {
             let fd = (s[i] - s0[i]) / h;
-            // Both zero-step and one-step states have the same motionless start; the only difference is the strain.
             assert!(
-                (fd - d9[i][k]).abs() < 0.03 * scale,
+                (fd - d9[i][k]).abs() < 0.01 * scale,
                 "D[{i}][{k}]: finite difference {fd:.4e} vs Eq. 9 {:.4e}",
                 d9[i][k]
             );

@@ -52,6 +52,9 @@ pub struct Assembly {
     /// the pairs where it is the second disc `j`.
     adj_start: Vec<u32>,
     adj: Vec<u32>,
+    /// End index of each work chunk of the Verlet list; chunks hold about `PAIR_CHUNK` pairs
+    /// and never split the pairs of one first disc `i`.
+    chunk_ends: Vec<usize>,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft)` (N), in adjacency order.
     /// Derived from `forces`; not saved (a gather rebuilds it bitwise).
     #[serde(skip)]
@@ -139,6 +142,7 @@ impl Assembly {
             forces: Vec::new(),
             adj_start: Vec::new(),
             adj: Vec::new(),
+            chunk_ends: Vec::new(),
             disc_sums: Vec::new(),
             h_build_inv: Mat2::identity(),
             disp_bound: 0.0,
@@ -260,6 +264,16 @@ impl Assembly {
             fill[j] += 1;
         }
         // Pairs were visited in index order, so each disc's list is sorted: deterministic.
+        let mut ends = Vec::new();
+        let mut last = 0;
+        for idx in 1..pairs.len() {
+            if idx - last >= PAIR_CHUNK && pairs[idx].i != pairs[idx - 1].i {
+                ends.push(idx);
+                last = idx;
+            }
+        }
+        ends.push(pairs.len());
+        self.chunk_ends = ends;
         self.pairs = pairs;
         self.adj_start = start;
         self.adj = adj;
@@ -294,14 +308,17 @@ impl Assembly {
         let n = self.particles.len();
         self.disc_sums.clear();
         self.disc_sums.resize(n, [0.0; 3]);
+        let work = split_chunks(
+            &self.chunk_ends,
+            &self.pairs,
+            &mut self.hist,
+            &mut self.forces,
+        );
         let chunks: Vec<[f64; 4]> = if parallel {
             // Pair forces in parallel, then each disc gathers its pairs in pair order.
-            let chunks = self
-                .pairs
-                .par_chunks(PAIR_CHUNK)
-                .zip(self.hist.par_chunks_mut(PAIR_CHUNK))
-                .zip(self.forces.par_chunks_mut(PAIR_CHUNK))
-                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
+            let chunks = work
+                .into_par_iter()
+                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
             let (forces, adj_start, adj) = (&self.forces, &self.adj_start, &self.adj);
             self.disc_sums
@@ -312,11 +329,8 @@ impl Assembly {
         } else {
             // One pass: pair forces and their scatter into the disc sums.
             let disc = &mut self.disc_sums;
-            self.pairs
-                .chunks(PAIR_CHUNK)
-                .zip(self.hist.chunks_mut(PAIR_CHUNK))
-                .zip(self.forces.chunks_mut(PAIR_CHUNK))
-                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS, true>(&k, q, h, o, disc))
+            work.into_iter()
+                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, true>(&k, q, h, o, disc))
                 .collect()
         };
         let mut acc = [0.0; 4];
@@ -522,8 +536,33 @@ impl Assembly {
     }
 }
 
-/// Sum the pair forces of discs `base..base + sums.len()` in pair order (the order of the
-/// sorted adjacency), which is also the order of the serial scatter: bitwise the same sums.
+/// Split the Verlet list and its per-pair arrays into the work chunks ending at `ends`.
+fn split_chunks<'a>(
+    ends: &[usize],
+    pairs: &'a [Pair],
+    mut hist: &'a mut [f64],
+    mut forces: &'a mut [PairForce],
+) -> Vec<(&'a [Pair], &'a mut [f64], &'a mut [PairForce])> {
+    let mut out = Vec::with_capacity(ends.len());
+    let mut start = 0;
+    let mut pairs = pairs;
+    for &end in ends {
+        let len = end - start;
+        let (q, q_rest) = pairs.split_at(len);
+        let (h, h_rest) = std::mem::take(&mut hist).split_at_mut(len);
+        let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(len);
+        out.push((q, h, f));
+        pairs = q_rest;
+        hist = h_rest;
+        forces = f_rest;
+        start = end;
+    }
+    out
+}
+
+/// Sum the pair forces of discs `base..base + sums.len()` as the serial scatter does: the
+/// pairs where the disc is second (`j`) in pair order, plus, added once at the end, the sum
+/// of the pairs where it is first (`i`) in pair order. Bitwise the same sums.
 fn gather(
     sums: &mut [[f64; 3]],
     base: usize,
@@ -533,18 +572,21 @@ fn gather(
 ) {
     for (l, s) in sums.iter_mut().enumerate() {
         let d = base + l;
-        *s = [0.0; 3];
+        let mut sj = [0.0f64; 3];
+        let mut si = [0.0f64; 3];
         for &e in &adj[adj_start[d] as usize..adj_start[d + 1] as usize] {
             let f = &forces[(e & !J_ROLE) as usize];
             if e & J_ROLE == 0 {
-                s[0] += f.fx;
-                s[1] += f.fy;
+                si[0] += f.fx;
+                si[1] += f.fy;
+                si[2] += f.ft;
             } else {
-                s[0] += -f.fx;
-                s[1] += -f.fy;
+                sj[0] += -f.fx;
+                sj[1] += -f.fy;
+                sj[2] += f.ft;
             }
-            s[2] += f.ft;
         }
+        *s = [sj[0] + si[0], sj[1] + si[1], sj[2] + si[2]];
     }
 }
 

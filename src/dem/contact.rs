@@ -43,9 +43,10 @@ pub struct Kinematics<'a> {
 /// tangential history `hist` and writing `out`. Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy)
 /// when `WITH_STRESS`, else zeros.
 ///
-/// With `SCATTER` the per-disc sums `(Σfx, Σfy, Σft)` are accumulated into `disc` as well,
-/// in pair order: the same order in which a gather over the sorted adjacency adds them, so
-/// both give bitwise the same sums.
+/// With `SCATTER` the per-disc sums `(Σfx, Σfy, Σft)` are accumulated into `disc` as well:
+/// for the second disc `j` directly, for the first disc `i` in registers over its run of
+/// pairs (the chunk must not split a run), added once when the run ends. A gather over the
+/// sorted adjacency reproduces exactly this order (see `Assembly`), so both are bitwise equal.
 #[inline]
 pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     k: &Kinematics<'_>,
@@ -64,6 +65,8 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         k.lvel[(1, 1)],
     );
     let mut acc = [0.0f64; 4];
+    let mut run_i = usize::MAX;
+    let mut run = [0.0f64; 3];
     for ((q, ft_hist), o) in pairs.iter().zip(hist.iter_mut()).zip(out.iter_mut()) {
         let i = q.i as usize;
         let j = q.j as usize;
@@ -96,10 +99,17 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
             fn_: fnrm,
         };
         if SCATTER {
-            let a = &mut disc[i];
-            a[0] += fx;
-            a[1] += fy;
-            a[2] += ft;
+            if i != run_i {
+                if run_i != usize::MAX {
+                    let a = &mut disc[run_i];
+                    *a = [a[0] + run[0], a[1] + run[1], a[2] + run[2]];
+                }
+                run_i = i;
+                run = [0.0; 3];
+            }
+            run[0] += fx;
+            run[1] += fy;
+            run[2] += ft;
             let b = &mut disc[j];
             b[0] += -fx;
             b[1] += -fy;
@@ -111,6 +121,10 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
             acc[2] += fy * dx;
             acc[3] += fy * dy;
         }
+    }
+    if SCATTER && run_i != usize::MAX {
+        let a = &mut disc[run_i];
+        *a = [a[0] + run[0], a[1] + run[1], a[2] + run[2]];
     }
     acc
 }
