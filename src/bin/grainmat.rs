@@ -300,10 +300,14 @@ fn save_packing(a: &Assembly, dir: &Path) -> GmResult<()> {
         &dir.join("packing.json"),
         &serde_json::to_string(a).unwrap(),
     )?;
+    // The cell vectors are h1 = (cell_x, cell_yx) and h2 = (cell_xy, cell_y); the off-diagonal
+    // terms are the small skew left by the shear-stress servo of the consolidation.
     let mut csv = format!(
-        "# cell_x={:.17e} cell_y={:.17e} thickness={:.17e} density={:.17e}\nx,y,r\n",
+        "# cell_x={:.17e} cell_y={:.17e} cell_xy={:.17e} cell_yx={:.17e} thickness={:.17e} density={:.17e}\nx,y,r\n",
         a.cell.h[(0, 0)],
         a.cell.h[(1, 1)],
+        a.cell.h[(0, 1)],
+        a.cell.h[(1, 0)],
         a.thickness,
         a.density
     );
@@ -326,6 +330,8 @@ fn import_csv(
     let text = std::fs::read_to_string(path)
         .map_err(|e| GmError::new(grainmat::ErrorKind::Io, format!("{}: {e}", path.display())))?;
     let (mut lx, mut ly) = (cell_x, cell_y);
+    let (mut hxy, mut hyx) = (0.0, 0.0);
+    let (mut thickness, mut density) = (None, None);
     let mut xy = Vec::new();
     let mut r = Vec::new();
     for (no, line) in text.lines().enumerate() {
@@ -346,6 +352,10 @@ fn import_csv(
                     match k {
                         "cell_x" if lx.is_none() => lx = Some(v),
                         "cell_y" if ly.is_none() => ly = Some(v),
+                        "cell_xy" => hxy = v,
+                        "cell_yx" => hyx = v,
+                        "thickness" => thickness = Some(v),
+                        "density" => density = Some(v),
                         _ => {}
                     }
                 }
@@ -389,14 +399,19 @@ fn import_csv(
         (Some(x), Some(y)) if x > 0.0 && y > 0.0 => (x, y),
         _ => return Err(GmError::input("the cell size is missing: give --cell-x and --cell-y or a header line `# cell_x=.. cell_y=..`")),
     };
-    let t = scene.particles.thickness();
+    let t = thickness.unwrap_or_else(|| scene.particles.thickness());
+    let rho = density.unwrap_or(scene.particles.density);
+    let mut cell = PeriodicCell::rectangle(lx, ly);
+    cell.h[(0, 1)] = hxy;
+    cell.h[(1, 0)] = hyx;
+    cell.h_ref = cell.h;
     Assembly::new(
-        Particles::new(&xy, &r, scene.particles.density, t),
-        PeriodicCell::rectangle(lx, ly),
+        Particles::new(&xy, &r, rho, t),
+        cell,
         scene.contact.clone(),
         scene.integration.clone(),
         t,
-        scene.particles.density,
+        rho,
     )
 }
 
