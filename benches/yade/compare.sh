@@ -5,7 +5,7 @@
 #
 # For each disc count N (SIZES, default "400 2000 8000"):
 #   1. make (or reuse) a grainmat packing: grainmat pack --particles N --seed SEED --state STATE
-#      (packing.json for grainmat; packing.csv plus the cell matrix from packing.json for YADE)
+#      (packing.json for grainmat, packing.csv for YADE)
 #   2. calibrate: a short grainmat bench and a short YADE run on that packing give each code's
 #      rate; the timed step count K is chosen so that the faster code runs >= MIN_WALL_S seconds
 #      (the slower one then runs longer), rounded up to a multiple of 1000
@@ -70,10 +70,8 @@ for n in $SIZES; do
     echo "== N=$n: grainmat pack --particles $n --seed $SEED --state $STATE" >&2
     "$GM" pack --particles "$n" --seed "$SEED" --state "$STATE" --out "$dir" --json --quiet | tail -n 1 >"$dir.pack.json"
   fi
-  # The packing's cell may be sheared (the packing servo holds the shear stress at zero), and the
-  # CSV header only carries its diagonal: give YADE the full cell matrix from packing.json
-  # (nalgebra stores it column-major: [Hxx, Hyx, Hxy, Hyy]).
-  cellh="$(py '",".join(repr(v) for v in (lambda h: (h[0], h[2], h[1], h[3]))(j[0]["cell"]["h"]))' "$dir/packing.json")"
+  # The packing's cell may be slightly skewed (the consolidation servo holds the shear stress at
+  # zero); the CSV header carries the full cell matrix (cell_x, cell_y, cell_xy, cell_yx).
   # YADE enlarges every bound by verletDist and re-sorts when a body has left its bound, i.e. it
   # finds pairs with a gap below 2*verletDist and rebuilds after a displacement of verletDist;
   # grainmat's Verlet list with skin s finds gaps below s and rebuilds after s/2: verletDist = s/2.
@@ -83,7 +81,7 @@ for n in $SIZES; do
   run "$GM" bench --packing "$dir/packing.json" --steps 2000 --strain-per-step 1e-7 --threads 1 --json --quiet |
     tail -n 1 >"$WORK/cal-gm-$n.json"
   dt="$(py 'repr(j[0]["dt"])' "$WORK/cal-gm-$n.json")"
-  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --cell-h "$cellh" --steps 300 --warmup 30 \
+  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps 300 --warmup 30 \
     --dt "$dt" --strain-per-step 1e-7 --verlet-dist "$vd" 2>"$WORK/cal-yade-$n.log" | tail -n 1 >"$WORK/cal-yade-$n.json"
   k="$(py "int(math.ceil($MIN_WALL_S * 1.25 * max(j[0]['steps_per_s'], j[1]['steps_per_s']) / 1000.0)) * 1000" \
     "$WORK/cal-gm-$n.json" "$WORK/cal-yade-$n.json")"
@@ -97,7 +95,7 @@ for n in $SIZES; do
     tail -n 1 >"$WORK/gm-$n.json"
   echo "== N=$n: YADE, $warm + $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
   load_y="$(cut -d' ' -f1 /proc/loadavg)"
-  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --cell-h "$cellh" --steps "$k" --warmup "$warm" \
+  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps "$k" --warmup "$warm" \
     --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" \
     --profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt" \
     2>"$WORK/yade-$n.log" | tail -n 1 >"$WORK/yade-$n.json"

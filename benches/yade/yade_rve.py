@@ -26,7 +26,8 @@
 #   Cundall local damping alpha         -> NewtonIntegrator(damping=alpha), which YADE applies
 #                                          to the fluctuating velocity in a periodic cell
 #   no gravity                          -> gravity=(0,0,0)
-#   periodic cell, homogeneous L        -> O.periodic, O.cell.hSize, O.cell.velGrad
+#   periodic cell H (maybe skewed),     -> O.periodic, O.cell.hSize (same H in x-y, Lz in z),
+#   homogeneous velocity gradient L        O.cell.velGrad
 #   2D Love stress (area * t)           -> utils.getStress() (volume Lx*Ly*Lz) * Lz / t
 #
 # Signs follow grainmat: stress positive in tension, p compression-positive.
@@ -90,7 +91,7 @@ def parse_args(argv):
         "--cell-h",
         default=None,
         help="full 2D cell matrix 'Hxx,Hxy,Hyx,Hyy' (m, row-major; columns are the cell vectors) "
-        "overriding the CSV header's rectangular cell_x, cell_y (grainmat's packings may be sheared)",
+        "overriding the CSV header's cell_x, cell_y, cell_xy, cell_yx",
     )
     ap.add_argument("--profile", type=int, default=0, help="extra steps with O.timingEnabled")
     ap.add_argument("--profile-out", default=None, help="file for yade.timing.stats() output")
@@ -102,7 +103,9 @@ def read_packing(path):
     with open(path) as f:
         first = f.readline().strip()
         if not first.startswith("#"):
-            raise SystemExit(f"{path}: first line must be '# cell_x=... cell_y=... thickness=... density=...'")
+            raise SystemExit(
+                f"{path}: first line must be '# cell_x=... cell_y=... [cell_xy=... cell_yx=...] thickness=... density=...'"
+            )
         hdr = {}
         for tok in first[1:].split():
             k, _, v = tok.partition("=")
@@ -145,7 +148,9 @@ def main():
     if a.cell_h:
         hxx, hxy, hyx, hyy = (float(v) for v in a.cell_h.split(","))
     else:
-        hxx, hxy, hyx, hyy = hdr["cell_x"], 0.0, 0.0, hdr["cell_y"]
+        # cell vectors h1 = (cell_x, cell_yx), h2 = (cell_xy, cell_y); the skew terms are
+        # absent from older headers (rectangular cell)
+        hxx, hxy, hyx, hyy = hdr["cell_x"], hdr.get("cell_xy", 0.0), hdr.get("cell_yx", 0.0), hdr["cell_y"]
     rmax = max(r for _, _, r in discs)
     rmin = min(r for _, _, r in discs)
     verlet = a.verlet_dist if a.verlet_dist > 0 else -a.verlet_dist * rmin
