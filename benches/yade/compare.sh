@@ -7,8 +7,9 @@
 #   1. make (or reuse) a grainmat packing: grainmat pack --particles N --seed SEED --state STATE
 #      (packing.json for grainmat, packing.csv for YADE)
 #   2. calibrate: a short grainmat bench and a short YADE run on that packing give each code's
-#      rate; the timed step count K is chosen so that the faster code runs >= MIN_WALL_S seconds
-#      (the slower one then runs longer), rounded up to a multiple of 1000
+#      rate; the timed step count K is chosen so that the faster code should run 1.5 x MIN_WALL_S
+#      seconds (the slower one then runs longer), rounded up to a multiple of 1000; the table
+#      flags a timed run that still came out shorter than MIN_WALL_S
 #   3. timed runs, same packing, same dt, same warm-up (K/10 steps, as grainmat bench does), same
 #      K timed steps, same axial strain per step (TOTAL_STRAIN spread over warm-up + K steps):
 #        grainmat bench --packing DIR/packing.json --steps K --strain-per-step S --threads 1 --json
@@ -83,7 +84,7 @@ for n in $SIZES; do
   dt="$(py 'repr(j[0]["dt"])' "$WORK/cal-gm-$n.json")"
   run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps 300 --warmup 30 \
     --dt "$dt" --strain-per-step 1e-7 --verlet-dist "$vd" 2>"$WORK/cal-yade-$n.log" | tail -n 1 >"$WORK/cal-yade-$n.json"
-  k="$(py "int(math.ceil($MIN_WALL_S * 1.25 * max(j[0]['steps_per_s'], j[1]['steps_per_s']) / 1000.0)) * 1000" \
+  k="$(py "int(math.ceil($MIN_WALL_S * 1.5 * max(j[0]['steps_per_s'], j[1]['steps_per_s']) / 1000.0)) * 1000" \
     "$WORK/cal-gm-$n.json" "$WORK/cal-yade-$n.json")"
   warm=$((k / 10))
   sps="$(python3 -c "print(repr($TOTAL_STRAIN / ($k + $warm)))")"
@@ -114,13 +115,18 @@ machine="$WORK/machine.md"
 {
   echo "- machine: $(lscpu | sed -n 's/^Model name: *//p' | head -n1), $(nproc) logical CPUs ($(lscpu | sed -n 's/^Core(s) per socket: *//p' | head -n1) cores per socket, $(lscpu | sed -n 's/^Socket(s): *//p' | head -n1) socket, $(lscpu | sed -n 's/^Hypervisor vendor: *//p' | head -n1) guest), $(awk '/MemTotal/ {printf "%.0f GiB", $2/1048576}' /proc/meminfo), $(uname -sr)"
   echo "- date: $(date -u '+%Y-%m-%d %H:%M UTC'); load average (1/5/15 min) at start $start_load, at end $end_load; timed runs at niceness $NICE"
-  if [[ -n "${GRAINMAT:-}" ]]; then gmv="binary $GRAINMAT"; else gmv="$(git -C "$root" describe --always --dirty), release build"; fi
+  if [[ -n "${GRAINMAT:-}" ]]; then gmv="binary $GRAINMAT"
+  else
+    gmv="commit $(git -C "$root" rev-parse --short HEAD)"
+    git -C "$root" diff --quiet HEAD -- src Cargo.toml Cargo.lock || gmv="$gmv with uncommitted changes in src/"
+    gmv="$gmv, release build"
+  fi
   echo "- grainmat $gmv ($(rustc --version | cut -d' ' -f1-2)), \`grainmat bench --threads 1\`"
   echo "- YADE $("$YADE" --version 2>/dev/null | sed -n 's/^Yade version: *//p' | head -n1) (Debian package, double precision), \`yade -j1\` (O.numThreads = 1)"
   echo "- packings: \`grainmat pack --seed $SEED --state $STATE\`; total axial strain $TOTAL_STRAIN over warm-up + timed steps; rerun: \`bash benches/yade/compare.sh\`"
 } >"$machine"
 
-python3 "$here/table.py" "$runs" "$machine" >"$RESULTS"
+MIN_WALL_S="$MIN_WALL_S" python3 "$here/table.py" "$runs" "$machine" >"$RESULTS"
 for n in $SIZES; do
   if [[ -f "$WORK/yade-profile-$n.txt" ]]; then
     { echo; echo "YADE profile, $n discs (\`O.timingEnabled = True\`, \`yade.timing.stats()\`; inclusive times, the indented lines split NewtonIntegrator):"; echo; echo '```'; cat "$WORK/yade-profile-$n.txt"; echo '```'; } >>"$RESULTS"

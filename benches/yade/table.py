@@ -10,6 +10,7 @@ printed by `grainmat bench --json` (plus "process_time" from /usr/bin/time and "
 summary when compare.sh made the packing in this run.  Standard library only.
 """
 import json
+import os
 import sys
 
 
@@ -29,6 +30,7 @@ def kpa(x):
 def main():
     runs = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
     machine = open(sys.argv[2]).read().strip()
+    min_wall = float(os.environ.get("MIN_WALL_S", "10"))
     out = []
     w = out.append
     w("Same packing, same dt, same contact law and parameters, same strain path, one thread each.")
@@ -46,6 +48,15 @@ def main():
             f"{g.get('contacts', '–')} / {y['contacts']} | "
             f"{sig(kpa(g.get('p_end')), 5)} / {sig(kpa(y['stress']['p']), 5)} |"
         )
+    short = [
+        f"{code} at {r['n']} discs ({r[code]['wall_s']:.1f} s)"
+        for r in runs
+        for code in ("grainmat", "yade")
+        if r[code].get("wall_s", 1e9) < min_wall
+    ]
+    if short:
+        w("")
+        w(f"**Warning:** timed runs shorter than {min_wall:g} s: {', '.join(short)}.")
     w("")
     w("Steps/s above are wall-clock rates of the timed loop. On a shared machine a process can get less than one")
     w("full core; the CPU-time rates below are less sensitive to that (grainmat's counts the whole process: loading,")
