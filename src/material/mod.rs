@@ -7,7 +7,9 @@
 //! drops `s1`. Conventions are those of [`crate::math`] (tension positive, Voigt xx, yy, xy with
 //! engineering shear, tangent `D[i][j] = ∂σ_i/∂ε_j` row-major).
 
+pub mod drucker_prager;
 pub mod elastic;
+pub mod persist;
 
 use crate::error::{GmError, GmResult};
 use crate::math::{Voigt, Voigt33};
@@ -44,6 +46,12 @@ pub trait MaterialPoint: Send {
     /// Integrate the total strain increment `dstrain` (Voigt, engineering shear, tension positive)
     /// from the committed state into the trial state. Never changes the committed state.
     fn update(&mut self, dstrain: &Voigt) -> GmResult<Response>;
+    /// As [`MaterialPoint::update`], returning the tangent of the given kind instead of the
+    /// scene's. Laws without a choice of tangent keep this default (their only tangent).
+    fn update_with(&mut self, dstrain: &Voigt, tangent: TangentKind) -> GmResult<Response> {
+        let _ = tangent;
+        self.update(dstrain)
+    }
     /// Make the trial state the committed one (no-op without a pending trial).
     fn commit(&mut self);
     /// Drop the trial state (no-op without a pending trial).
@@ -85,6 +93,7 @@ pub trait Model: Send + Sync {
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum LawScene {
     LinearElastic(elastic::LinearElasticParams),
+    DruckerPrager(drucker_prager::DruckerPragerParams),
 }
 
 /// The material scene given to `gm_model_new` (TOML or JSON). Unknown keys are an error.
@@ -118,6 +127,11 @@ pub fn model_from_text(text: &str) -> GmResult<Box<dyn Model>> {
 pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
     match &scene.law {
         LawScene::LinearElastic(p) => Ok(Box::new(elastic::LinearElastic::new(
+            p.clone(),
+            scene.tangent,
+            scene.threads,
+        )?)),
+        LawScene::DruckerPrager(p) => Ok(Box::new(drucker_prager::DruckerPrager::new(
             p.clone(),
             scene.tangent,
             scene.threads,
