@@ -1,1 +1,989 @@
-//! The C ABI (to be written).
+//! The C ABI of grainmat (`include/grainmat.h`, generated from this module by cbindgen).
+//!
+//! This is the only module with `unsafe` code. Every exported function
+//! - checks each pointer argument for NULL (→ `GM_ERR_NULL_ARGUMENT`),
+//! - runs inside a panic boundary (a caught panic → `GM_ERR_INTERNAL`; nothing unwinds into C),
+//! - computes into locals and copies to the caller's outputs only on success,
+//! - records the message of a failure in a thread-local slot read by [`gm_last_error`].
+//!
+//! Handles: [`gm_model`] owns the immutable [`Model`] plus its (lazily built, cached) rayon
+//! pool, shared through an `Arc`; [`gm_point`] owns one [`MaterialPoint`] and an `Arc` to its
+//! model's shared part, so a point stays valid even if its model is freed first.
+#![deny(unsafe_op_in_unsafe_fn)]
+#![allow(non_camel_case_types)]
+
+use crate::error::{ErrorKind, GmError, GmResult};
+use crate::material::{persist, MaterialPoint, Model, Response, TangentKind};
+use rayon::prelude::*;
+use std::cell::RefCell;
+use std::ffi::{c_char, CStr};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::{Arc, OnceLock};
+
+/// Status code returned by every fallible `gm_` function (`GM_OK` or one of `GM_ERR_*`).
+pub type gm_status = u32;
+
+/// Success.
+pub const GM_OK: gm_status = 0;
+/// A required pointer argument was NULL.
+pub const GM_ERR_NULL_ARGUMENT: gm_status = 1;
+/// The scene text could not be parsed, names an unknown key, or has a bad value (the message names it).
+pub const GM_ERR_INVALID_SCENE: gm_status = 2;
+/// An input value is unusable: NaN/Inf, a too large strain increment, an unknown tangent kind, repeated points in a batch.
+pub const GM_ERR_INVALID_INPUT: gm_status = 3;
+/// The RVE could not follow the increment; retry with a smaller increment.
+pub const GM_ERR_RVE_FAILURE: gm_status = 4;
+/// An output buffer is too small; `*written` holds the size needed.
+pub const GM_ERR_BUFFER_TOO_SMALL: gm_status = 5;
+/// A saved buffer comes from an incompatible format/ABI version or another law.
+pub const GM_ERR_VERSION_MISMATCH: gm_status = 6;
+/// A saved buffer is damaged (bad magic, checksum, truncated).
+pub const GM_ERR_CORRUPT_DATA: gm_status = 7;
+/// The call is not valid in the current state.
+pub const GM_ERR_INVALID_STATE: gm_status = 8;
+/// An I/O error (files named in a scene).
+pub const GM_ERR_IO: gm_status = 9;
+/// A panic was caught at the C boundary: a bug in grainmat (please report it).
+pub const GM_ERR_INTERNAL: gm_status = 10;
+
+/// Tangent kind: the elastic estimate (closed-form elasticity; Eq. 9 of Guo & Zhao for the DEM RVE).
+pub const GM_TANGENT_ELASTIC: u32 = 0;
+/// Tangent kind: the consistent (algorithmic) tangent; by perturbation for the DEM RVE.
+pub const GM_TANGENT_CONSISTENT: u32 = 1;
+/// Tangent kind: a secant estimate (laws without one return their elastic tangent).
+pub const GM_TANGENT_SECANT: u32 = 2;
+
+/// cbindgen:ignore
+pub const GM_ABI_VERSION: u32 = persist::ABI_VERSION;
+
+/// Map an [`ErrorKind`] onto its `gm_status` (one-to-one).
+pub fn status_of(kind: ErrorKind) -> gm_status {
+    match kind {
+        ErrorKind::NullArgument => GM_ERR_NULL_ARGUMENT,
+        ErrorKind::InvalidScene => GM_ERR_INVALID_SCENE,
+        ErrorKind::InvalidInput => GM_ERR_INVALID_INPUT,
+        ErrorKind::RveFailure => GM_ERR_RVE_FAILURE,
+        ErrorKind::BufferTooSmall => GM_ERR_BUFFER_TOO_SMALL,
+        ErrorKind::VersionMismatch => GM_ERR_VERSION_MISMATCH,
+        ErrorKind::CorruptData => GM_ERR_CORRUPT_DATA,
+        ErrorKind::InvalidState => GM_ERR_INVALID_STATE,
+        ErrorKind::Io => GM_ERR_IO,
+        ErrorKind::Internal => GM_ERR_INTERNAL,
+    }
+}
+
+/// Decode a tangent kind given by C.
+pub fn tangent_kind_from_u32(k: u32) -> GmResult<TangentKind> {
+    match k {
+        GM_TANGENT_ELASTIC => Ok(TangentKind::Elastic),
+        GM_TANGENT_CONSISTENT => Ok(TangentKind::Consistent),
+        GM_TANGENT_SECANT => Ok(TangentKind::Secant),
+        _ => Err(GmError::input(format!(
+            "tangent_kind {k} is not GM_TANGENT_ELASTIC (0), GM_TANGENT_CONSISTENT (1) or GM_TANGENT_SECANT (2)"
+        ))),
+    }
+}
+
+thread_local! {
+    static LAST_ERROR: RefCell<String> = const { RefCell::new(String::new()) };
+}
+
+fn set_last_error(msg: String) {
+    // try_with: during thread teardown the slot may be gone; losing the message is fine.
+    let _ = LAST_ERROR.try_with(|e| *e.borrow_mut() = msg);
+}
+
+fn panic_message(p: &(dyn std::any::Any + Send)) -> String {
+    if let Some(s) = p.downcast_ref::<&str>() {
+        (*s).to_string()
+    } else if let Some(s) = p.downcast_ref::<String>() {
+        s.clone()
+    } else {
+        "non-string panic payload".to_string()
+    }
+}
+
+/// Run `f` behind the panic boundary, record a failure's message, return its status.
+fn boundary(name: &str, f: impl FnOnce() -> GmResult<()>) -> gm_status {
+    match catch_unwind(AssertUnwindSafe(f)) {
+        Ok(Ok(())) => GM_OK,
+        Ok(Err(e)) => {
+            set_last_error(format!("{name}: {}", e.message));
+            status_of(e.kind)
+        }
+        Err(p) => {
+            set_last_error(format!(
+                "{name}: internal error (caught panic: {}); this is a bug in grainmat",
+                panic_message(p.as_ref())
+            ));
+            GM_ERR_INTERNAL
+        }
+    }
+}
+
+/// Return `GM_ERR_NULL_ARGUMENT` (naming the argument) from the enclosing closure if a pointer is NULL.
+macro_rules! nonnull {
+    ($($p:ident),+ $(,)?) => {
+        $(
+            if $p.is_null() {
+                return Err(GmError::new(
+                    ErrorKind::NullArgument,
+                    concat!("argument `", stringify!($p), "` is NULL"),
+                ));
+            }
+        )+
+    };
+}
+
+/// Shared, immutable part of a model: the law and its batch thread pool.
+struct ModelShared {
+    model: Box<dyn Model>,
+    /// Batch worker threads; 0 = all cores.
+    threads: usize,
+    pool: OnceLock<Result<rayon::ThreadPool, String>>,
+}
+
+impl ModelShared {
+    fn pool(&self) -> GmResult<&rayon::ThreadPool> {
+        self.pool
+            .get_or_init(|| {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(self.threads)
+                    .thread_name(|i| format!("grainmat-batch-{i}"))
+                    .build()
+                    .map_err(|e| e.to_string())
+            })
+            .as_ref()
+            .map_err(|e| {
+                GmError::new(
+                    ErrorKind::Internal,
+                    format!("cannot build the thread pool: {e}"),
+                )
+            })
+    }
+}
+
+/// Opaque handle to a constitutive model built from a scene. Immutable after creation: may be
+/// used from any number of threads at once. Created by `gm_model_new`, freed by `gm_model_free`.
+pub struct gm_model {
+    shared: Arc<ModelShared>,
+}
+
+/// Opaque handle to one material point (Gauss point) with a committed and a trial state.
+/// Used by one thread at a time; different points may be used concurrently from any threads.
+/// Created by `gm_init_point` or `gm_point_load`, freed by `gm_point_free`.
+pub struct gm_point {
+    point: Box<dyn MaterialPoint>,
+    law: &'static str,
+    shared: Arc<ModelShared>,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Small pointer helpers: the only places that dereference caller memory.
+
+/// Read `N` doubles from `p`.
+///
+/// # Safety
+/// `p` must be non-NULL and point to `N` readable doubles.
+unsafe fn read_array<const N: usize>(p: *const f64) -> [f64; N] {
+    let mut out = [0.0; N];
+    // SAFETY: the caller guarantees `p` points to N readable doubles; `out` is a distinct local.
+    unsafe { std::ptr::copy_nonoverlapping(p, out.as_mut_ptr(), N) };
+    out
+}
+
+/// Write `v` to `p`.
+///
+/// # Safety
+/// `p` must be non-NULL and point to `v.len()` writable `T`s not overlapping `v`.
+unsafe fn write_slice<T: Copy>(p: *mut T, v: &[T]) {
+    // SAFETY: the caller guarantees room for v.len() elements; `v` is our own memory.
+    unsafe { std::ptr::copy_nonoverlapping(v.as_ptr(), p, v.len()) };
+}
+
+/// Write one value to `p`.
+///
+/// # Safety
+/// `p` must be non-NULL, aligned and writable.
+unsafe fn write_one<T>(p: *mut T, v: T) {
+    // SAFETY: guaranteed by the caller.
+    unsafe { p.write(v) };
+}
+
+fn flatten_tangent(d: &[[f64; 3]; 3]) -> [f64; 9] {
+    [
+        d[0][0], d[0][1], d[0][2], d[1][0], d[1][1], d[1][2], d[2][0], d[2][1], d[2][2],
+    ]
+}
+
+/// Copy a response into the caller's three outputs.
+///
+/// # Safety
+/// `stress` (3), `tangent` (9) and `step_ratio` (1) must be valid for writes.
+unsafe fn write_response(r: &Response, stress: *mut f64, tangent: *mut f64, step_ratio: *mut f64) {
+    let t = flatten_tangent(&r.tangent);
+    // SAFETY: forwarded caller guarantee; all sources are locals.
+    unsafe {
+        write_slice(stress, &r.stress);
+        write_slice(tangent, &t);
+        write_one(step_ratio, r.step_ratio);
+    }
+}
+
+/// Variable-size output protocol shared by `gm_state`, `gm_state_names`, `gm_point_save`, ...:
+/// `*written` = elements needed; `buf == NULL && len == 0` is a size query (GM_OK);
+/// otherwise `len < needed` is `GM_ERR_BUFFER_TOO_SMALL`.
+///
+/// # Safety
+/// `written` must be valid for writes; `buf`, if non-NULL, valid for `len` writes.
+unsafe fn copy_out<T: Copy>(
+    data: &[T],
+    buf: *mut T,
+    len: usize,
+    written: *mut usize,
+    unit: &str,
+) -> GmResult<()> {
+    // SAFETY: `written` was checked non-NULL by the caller and is valid per contract.
+    unsafe { write_one(written, data.len()) };
+    if buf.is_null() && len == 0 {
+        return Ok(());
+    }
+    if len < data.len() {
+        return Err(GmError::new(
+            ErrorKind::BufferTooSmall,
+            format!("buffer holds {len} {unit}, {} needed", data.len()),
+        ));
+    }
+    if buf.is_null() {
+        return Err(GmError::new(
+            ErrorKind::NullArgument,
+            "argument `buf` is NULL but len > 0",
+        ));
+    }
+    // SAFETY: buf is non-NULL with room for len >= data.len() elements (caller contract).
+    unsafe { write_slice(buf, data) };
+    Ok(())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Versions.
+
+/// The ABI version of the loaded library, `major*10000 + minor*100 + patch` of the crate version.
+/// Compare with the `GM_ABI_VERSION` macro of the header the host was compiled against.
+/// Thread-safe; never fails.
+#[no_mangle]
+pub extern "C" fn gm_abi_version() -> u32 {
+    GM_ABI_VERSION
+}
+
+/// The crate version as a static NUL-terminated string (e.g. "0.1.0"). Owned by the library:
+/// never free it. Thread-safe; never fails.
+#[no_mangle]
+pub extern "C" fn gm_version_string() -> *const c_char {
+    static V: &str = concat!(env!("CARGO_PKG_VERSION"), "\0");
+    V.as_ptr().cast()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Models.
+
+/// Build a model from a scene: NUL-terminated UTF-8 text, JSON (if it starts with `{`) or TOML,
+/// describing a `grainmat::material::MaterialScene` (`threads`, `tangent`, `[law] kind = ...`).
+/// Unknown keys and bad values are refused with `GM_ERR_INVALID_SCENE` and a message naming them.
+///
+/// Batch threads: the scene's `threads` if > 0, else the environment variable `GM_NUM_THREADS`
+/// (read here, once), else all cores.
+///
+/// Ownership: on success `*out` receives a new model owned by the caller, to be released with
+/// `gm_model_free`; on error `*out` is not written. The scene text is only borrowed.
+/// Thread-safe.
+///
+/// # Safety
+/// `scene` must be NULL or a NUL-terminated string; `out` must be NULL or valid for a write.
+#[no_mangle]
+pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_model) -> gm_status {
+    boundary("gm_model_new", || {
+        nonnull!(scene, out);
+        // SAFETY: scene is non-NULL and NUL-terminated per the contract.
+        let text = unsafe { CStr::from_ptr(scene) };
+        let text = text
+            .to_str()
+            .map_err(|e| GmError::scene(format!("scene text is not UTF-8: {e}")))?;
+        let model = crate::material::model_from_text(text)?;
+        let threads = match model.threads() {
+            0 => threads_from_env()?,
+            n => n,
+        };
+        let handle = Box::new(gm_model {
+            shared: Arc::new(ModelShared {
+                model,
+                threads,
+                pool: OnceLock::new(),
+            }),
+        });
+        // SAFETY: out is non-NULL and writable per the contract.
+        unsafe { write_one(out, Box::into_raw(handle)) };
+        Ok(())
+    })
+}
+
+fn threads_from_env() -> GmResult<usize> {
+    match std::env::var("GM_NUM_THREADS") {
+        Err(_) => Ok(0),
+        Ok(s) if s.trim().is_empty() => Ok(0),
+        Ok(s) => s.trim().parse::<usize>().map_err(|_| {
+            GmError::input(format!(
+                "environment variable GM_NUM_THREADS must be a non-negative integer, got {s:?}"
+            ))
+        }),
+    }
+}
+
+/// Free a model. NULL is a no-op. Points created from it stay valid (they share what they need).
+/// Must not be called while another thread uses the same model handle.
+///
+/// # Safety
+/// `model` must be NULL or a handle from `gm_model_new` not yet freed.
+#[no_mangle]
+pub unsafe extern "C" fn gm_model_free(model: *mut gm_model) {
+    if model.is_null() {
+        return;
+    }
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: model came from Box::into_raw in gm_model_new and is freed once (contract).
+        drop(unsafe { Box::from_raw(model) });
+    }));
+}
+
+/// Borrow a model handle.
+///
+/// # Safety
+/// `m` must be a valid, non-NULL model handle.
+unsafe fn model_ref<'a>(m: *const gm_model) -> &'a gm_model {
+    // SAFETY: forwarded caller guarantee.
+    unsafe { &*m }
+}
+
+/// Borrow a point handle.
+///
+/// # Safety
+/// `p` must be a valid, non-NULL point handle.
+unsafe fn point_ref<'a>(p: *const gm_point) -> &'a gm_point {
+    // SAFETY: forwarded caller guarantee.
+    unsafe { &*p }
+}
+
+/// Borrow a point handle mutably.
+///
+/// # Safety
+/// `p` must be a valid, non-NULL point handle not used by any other thread during the call.
+unsafe fn point_mut<'a>(p: *mut gm_point) -> &'a mut gm_point {
+    // SAFETY: forwarded caller guarantee (one thread at a time per point).
+    unsafe { &mut *p }
+}
+
+/// Number of internal state variables of a point of this model (the length `gm_state` needs).
+/// Thread-safe.
+///
+/// # Safety
+/// `model` must be NULL or a valid model; `count` NULL or valid for a write.
+#[no_mangle]
+pub unsafe extern "C" fn gm_model_state_count(
+    model: *const gm_model,
+    count: *mut usize,
+) -> gm_status {
+    boundary("gm_model_state_count", || {
+        nonnull!(model, count);
+        // SAFETY: checked non-NULL; valid per contract.
+        let m = unsafe { model_ref(model) };
+        let n = m.shared.model.state_names().len();
+        // SAFETY: checked non-NULL; writable per contract.
+        unsafe { write_one(count, n) };
+        Ok(())
+    })
+}
+
+/// Names of the state variables, in `gm_state` order, separated by '\n' and NUL-terminated
+/// (e.g. "p\nq\neps_v\n..."). `*written` = bytes needed including the NUL, also on
+/// `GM_ERR_BUFFER_TOO_SMALL`; `buf = NULL, len = 0` is a size query returning GM_OK.
+/// Thread-safe.
+///
+/// # Safety
+/// `model` NULL or valid; `buf` NULL or valid for `len` bytes; `written` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_state_names(
+    model: *const gm_model,
+    buf: *mut c_char,
+    len: usize,
+    written: *mut usize,
+) -> gm_status {
+    boundary("gm_state_names", || {
+        nonnull!(model, written);
+        // SAFETY: checked non-NULL; valid per contract.
+        let m = unsafe { model_ref(model) };
+        let mut text = m.shared.model.state_names().join("\n").into_bytes();
+        text.push(0);
+        // SAFETY: written non-NULL; buf valid for len bytes per contract.
+        unsafe { copy_out(&text, buf.cast::<u8>(), len, written, "bytes") }
+    })
+}
+
+/// Law name of a model ("linear_elastic", "drucker_prager", "dem_rve") as a static
+/// NUL-terminated string owned by the library (never free it), or NULL if `model` is NULL.
+/// Thread-safe.
+///
+/// # Safety
+/// `model` must be NULL or a valid model.
+#[no_mangle]
+pub unsafe extern "C" fn gm_model_law(model: *const gm_model) -> *const c_char {
+    if model.is_null() {
+        return std::ptr::null();
+    }
+    catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: checked non-NULL; valid per contract.
+        let law = unsafe { model_ref(model) }.shared.model.law();
+        static NAMES: OnceLock<std::sync::Mutex<Vec<std::ffi::CString>>> = OnceLock::new();
+        let mut names = NAMES
+            .get_or_init(Default::default)
+            .lock()
+            .unwrap_or_else(|e| e.into_inner());
+        if let Some(c) = names.iter().find(|c| c.to_bytes() == law.as_bytes()) {
+            return c.as_ptr();
+        }
+        let c = std::ffi::CString::new(law).unwrap_or_default();
+        let ptr = c.as_ptr();
+        // The CString's heap buffer does not move when the Vec grows; it lives until exit.
+        names.push(c);
+        ptr
+    }))
+    .unwrap_or(std::ptr::null())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Points.
+
+fn new_point_handle(shared: &Arc<ModelShared>, point: Box<dyn MaterialPoint>) -> *mut gm_point {
+    Box::into_raw(Box::new(gm_point {
+        point,
+        law: shared.model.law(),
+        shared: Arc::clone(shared),
+    }))
+}
+
+/// Create a material point in its initial (equilibrium) state; `point_id` identifies it (e.g. a
+/// seed for its own packing when the scene asks for one). `gm_state`/`gm_update` with a zero
+/// increment then return the scene's initial stress.
+///
+/// Ownership: on success `*out` receives a new point owned by the caller (free with
+/// `gm_point_free`); `*out` is not written on error. Thread-safe (the model is shared).
+///
+/// # Safety
+/// `model` NULL or valid; `out` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_init_point(
+    model: *const gm_model,
+    point_id: u64,
+    out: *mut *mut gm_point,
+) -> gm_status {
+    boundary("gm_init_point", || {
+        nonnull!(model, out);
+        // SAFETY: checked non-NULL; valid per contract.
+        let m = unsafe { model_ref(model) };
+        let p = m.shared.model.init_point(point_id)?;
+        let h = new_point_handle(&m.shared, p);
+        // SAFETY: out checked non-NULL; writable per contract.
+        unsafe { write_one(out, h) };
+        Ok(())
+    })
+}
+
+/// Free a point. NULL is a no-op.
+///
+/// # Safety
+/// `point` must be NULL or a handle from `gm_init_point`/`gm_point_load` not yet freed and not
+/// in use by another thread.
+#[no_mangle]
+pub unsafe extern "C" fn gm_point_free(point: *mut gm_point) {
+    if point.is_null() {
+        return;
+    }
+    let _ = catch_unwind(AssertUnwindSafe(|| {
+        // SAFETY: point came from Box::into_raw and is freed once (contract).
+        drop(unsafe { Box::from_raw(point) });
+    }));
+}
+
+fn update_point(p: &mut gm_point, de: &[f64; 3], kind: Option<TangentKind>) -> GmResult<Response> {
+    update_material(p.point.as_mut(), de, kind)
+}
+
+fn update_point_box(p: &mut Box<dyn MaterialPoint>, de: &[f64; 3]) -> GmResult<Response> {
+    update_material(p.as_mut(), de, None)
+}
+
+/// Update and refuse non-finite results (the trial is dropped then).
+fn update_material(
+    p: &mut dyn MaterialPoint,
+    de: &[f64; 3],
+    kind: Option<TangentKind>,
+) -> GmResult<Response> {
+    let r = match kind {
+        Some(k) => p.update_with(de, k)?,
+        None => p.update(de)?,
+    };
+    let finite = crate::math::all_finite(&r.stress)
+        && r.tangent.iter().all(|row| crate::math::all_finite(row))
+        && r.step_ratio.is_finite();
+    if !finite {
+        p.revert();
+        return Err(GmError::rve(
+            "the update produced a non-finite stress, tangent or step ratio; retry with a smaller increment",
+        ));
+    }
+    Ok(r)
+}
+
+/// Integrate a strain increment from the committed state into the trial state.
+///
+/// - `dstrain[3]`: the TOTAL strain increment since the last commit, Voigt (xx, yy, xy),
+///   engineering shear γxy = 2εxy, extension positive (dimensionless). Every call starts from
+///   the committed state, so a Newton loop calls it once per iteration with the growing total.
+/// - `stress[3]` (out): Cauchy stress at the end of the increment, Pa, tension positive, (xx, yy, xy).
+/// - `tangent[9]` (out): `tangent[3*i + j] = dσ_i/dε_j` (Pa), ROW-major 3×3 in the same Voigt
+///   order, with the engineering shear strain in column 2 (a Fortran host reading it column-major
+///   sees the transpose). Kind: the scene's `tangent`.
+/// - `step_ratio` (out): 1 when all is well; below 1 the host should retry with the increment
+///   scaled by about this factor (as PNEWDT).
+///
+/// Errors (`GM_ERR_INVALID_INPUT` for NaN/Inf or too large increments, `GM_ERR_RVE_FAILURE`, ...):
+/// the committed state is untouched and no output is written. All outputs are caller-owned.
+/// Thread safety: one thread at a time per point.
+///
+/// # Safety
+/// `point` NULL or valid; `dstrain` NULL or 3 readable doubles; `stress`, `tangent`,
+/// `step_ratio` NULL or valid for 3, 9, 1 writes.
+#[no_mangle]
+pub unsafe extern "C" fn gm_update(
+    point: *mut gm_point,
+    dstrain: *const f64,
+    stress: *mut f64,
+    tangent: *mut f64,
+    step_ratio: *mut f64,
+) -> gm_status {
+    boundary("gm_update", || {
+        nonnull!(point, dstrain, stress, tangent, step_ratio);
+        // SAFETY: all pointers checked non-NULL; sizes and validity per contract.
+        let (p, de) = unsafe { (point_mut(point), read_array::<3>(dstrain)) };
+        let r = update_point(p, &de, None)?;
+        // SAFETY: output pointers checked non-NULL; sizes per contract.
+        unsafe { write_response(&r, stress, tangent, step_ratio) };
+        Ok(())
+    })
+}
+
+/// As `gm_update`, with the tangent kind chosen per call: `GM_TANGENT_ELASTIC`,
+/// `GM_TANGENT_CONSISTENT` or `GM_TANGENT_SECANT` (any other value → `GM_ERR_INVALID_INPUT`).
+/// Same units, layout, ownership, error and thread-safety rules as `gm_update`.
+///
+/// # Safety
+/// As `gm_update`.
+#[no_mangle]
+pub unsafe extern "C" fn gm_update_tangent(
+    point: *mut gm_point,
+    dstrain: *const f64,
+    tangent_kind: u32,
+    stress: *mut f64,
+    tangent: *mut f64,
+    step_ratio: *mut f64,
+) -> gm_status {
+    boundary("gm_update_tangent", || {
+        nonnull!(point, dstrain, stress, tangent, step_ratio);
+        let kind = tangent_kind_from_u32(tangent_kind)?;
+        // SAFETY: all pointers checked non-NULL; sizes and validity per contract.
+        let (p, de) = unsafe { (point_mut(point), read_array::<3>(dstrain)) };
+        let r = update_point(p, &de, Some(kind))?;
+        // SAFETY: output pointers checked non-NULL; sizes per contract.
+        unsafe { write_response(&r, stress, tangent, step_ratio) };
+        Ok(())
+    })
+}
+
+/// Make the trial state the committed one (after the host's increment converged). No-op
+/// without a pending trial. One thread at a time per point.
+///
+/// # Safety
+/// `point` NULL or valid.
+#[no_mangle]
+pub unsafe extern "C" fn gm_commit(point: *mut gm_point) -> gm_status {
+    boundary("gm_commit", || {
+        nonnull!(point);
+        // SAFETY: checked non-NULL; exclusive per contract.
+        unsafe { point_mut(point) }.point.commit();
+        Ok(())
+    })
+}
+
+/// Drop the trial state (the host will retry the increment). No-op without a pending trial.
+/// One thread at a time per point.
+///
+/// # Safety
+/// `point` NULL or valid.
+#[no_mangle]
+pub unsafe extern "C" fn gm_revert(point: *mut gm_point) -> gm_status {
+    boundary("gm_revert", || {
+        nonnull!(point);
+        // SAFETY: checked non-NULL; exclusive per contract.
+        unsafe { point_mut(point) }.point.revert();
+        Ok(())
+    })
+}
+
+/// Read the `n` point handles of a batch, refusing NULL entries and repeated points.
+///
+/// # Safety
+/// `points` non-NULL with `n` readable handle pointers.
+unsafe fn batch_points(points: *const *mut gm_point, n: usize) -> GmResult<Vec<*mut gm_point>> {
+    // SAFETY: the caller guarantees n readable entries.
+    let v = unsafe { std::slice::from_raw_parts(points, n) }.to_vec();
+    if let Some(k) = v.iter().position(|p| p.is_null()) {
+        return Err(GmError::new(
+            ErrorKind::NullArgument,
+            format!("points[{k}] is NULL"),
+        ));
+    }
+    let mut sorted: Vec<usize> = v.iter().map(|&p| p as usize).collect();
+    sorted.sort_unstable();
+    if sorted.windows(2).any(|w| w[0] == w[1]) {
+        return Err(GmError::input(
+            "a point appears more than once in the batch",
+        ));
+    }
+    Ok(v)
+}
+
+fn check_len(n: usize, per: usize) -> GmResult<usize> {
+    n.checked_mul(per)
+        .filter(|&m| m.checked_mul(8).is_some_and(|b| b <= isize::MAX as usize))
+        .ok_or_else(|| GmError::input(format!("batch size {n} overflows")))
+}
+
+/// Update `n` distinct points in parallel on the model's rayon pool (the pool of the model of
+/// `points[0]`, built on first use with the model's thread count: scene `threads`, else
+/// `GM_NUM_THREADS`, else all cores). Results are bitwise identical to `n` single `gm_update`
+/// calls, for any thread count.
+///
+/// Layout: `dstrain` is n×3, `stress` n×3, `tangent` n×9 (point k at `tangent[9k + 3i + j]`),
+/// `step_ratio` n, `each` n. Units and conventions as `gm_update`; tangent kind: the scene's.
+///
+/// Returns `GM_OK` if every point succeeded, else the status of the first failing point (lowest
+/// k; its message goes to `gm_last_error`). `each[k]` receives point k's status; a failing point's
+/// outputs are not written and its committed state is untouched. Argument errors (NULL arrays,
+/// NULL or repeated points) write nothing at all. `n = 0` is a no-op.
+///
+/// Thread safety: the points must not be used by other threads during the call; input and output
+/// arrays are only read/written by the calling thread (they may even overlap).
+///
+/// # Safety
+/// All arrays NULL or valid for their sizes above; handles valid.
+#[no_mangle]
+pub unsafe extern "C" fn gm_update_batch(
+    points: *const *mut gm_point,
+    n: usize,
+    dstrain: *const f64,
+    stress: *mut f64,
+    tangent: *mut f64,
+    step_ratio: *mut f64,
+    each: *mut gm_status,
+) -> gm_status {
+    boundary("gm_update_batch", || {
+        if n == 0 {
+            return Ok(());
+        }
+        nonnull!(points, dstrain, stress, tangent, step_ratio, each);
+        let n9 = check_len(n, 9)?;
+        // SAFETY: points non-NULL with n entries (contract).
+        let ptrs = unsafe { batch_points(points, n) }?;
+        let mut de = vec![0.0; 3 * n];
+        // SAFETY: dstrain non-NULL with 3n doubles (contract); copied into our own buffer, so
+        // overlap with the outputs is harmless.
+        unsafe { std::ptr::copy_nonoverlapping(dstrain, de.as_mut_ptr(), 3 * n) };
+        // SAFETY: handles are valid, non-NULL and pairwise distinct (checked), and not used by
+        // other threads during the call (contract): the &mut are exclusive.
+        let mut pts: Vec<&mut gm_point> = ptrs.iter().map(|&p| unsafe { point_mut(p) }).collect();
+        let pool = pts[0].shared.clone();
+        let results: Vec<GmResult<Response>> = pool.pool()?.install(|| {
+            pts.par_iter_mut()
+                .zip(de.par_chunks(3))
+                .map(|(p, d)| {
+                    let d = [d[0], d[1], d[2]];
+                    catch_unwind(AssertUnwindSafe(|| update_point(p, &d, None))).unwrap_or_else(
+                        |e| {
+                            Err(GmError::new(
+                                ErrorKind::Internal,
+                                format!("caught panic: {}", panic_message(e.as_ref())),
+                            ))
+                        },
+                    )
+                })
+                .collect()
+        });
+        let mut st = vec![0.0; 3 * n];
+        let mut tg = vec![0.0; n9];
+        let mut sr = vec![0.0; n];
+        let mut ea = vec![GM_OK; n];
+        let mut first: Option<GmError> = None;
+        for (k, r) in results.into_iter().enumerate() {
+            match r {
+                Ok(r) => {
+                    st[3 * k..3 * k + 3].copy_from_slice(&r.stress);
+                    tg[9 * k..9 * k + 9].copy_from_slice(&flatten_tangent(&r.tangent));
+                    sr[k] = r.step_ratio;
+                }
+                Err(e) => {
+                    ea[k] = status_of(e.kind);
+                    if first.is_none() {
+                        first = Some(GmError::new(e.kind, format!("point {k}: {}", e.message)));
+                    }
+                }
+            }
+        }
+        // Copy out: successful points' outputs, every point's status.
+        for k in 0..n {
+            if ea[k] == GM_OK {
+                // SAFETY: arrays non-NULL with the documented sizes (contract); k < n.
+                unsafe {
+                    write_slice(stress.add(3 * k), &st[3 * k..3 * k + 3]);
+                    write_slice(tangent.add(9 * k), &tg[9 * k..9 * k + 9]);
+                    write_one(step_ratio.add(k), sr[k]);
+                }
+            }
+        }
+        // SAFETY: each non-NULL with n entries (contract).
+        unsafe { write_slice(each, &ea) };
+        first.map_or(Ok(()), Err)
+    })
+}
+
+/// Commit `n` distinct points (see `gm_commit`). NULL or repeated entries are refused before any
+/// point is committed. `n = 0` is a no-op. The points must not be in use by other threads.
+///
+/// # Safety
+/// `points` NULL or valid for `n` handles.
+#[no_mangle]
+pub unsafe extern "C" fn gm_commit_batch(points: *const *mut gm_point, n: usize) -> gm_status {
+    boundary("gm_commit_batch", || {
+        if n == 0 {
+            return Ok(());
+        }
+        nonnull!(points);
+        // SAFETY: points non-NULL with n entries (contract).
+        for p in unsafe { batch_points(points, n) }? {
+            // SAFETY: non-NULL, valid, exclusive (contract); one &mut at a time.
+            unsafe { point_mut(p) }.point.commit();
+        }
+        Ok(())
+    })
+}
+
+/// Revert `n` distinct points (see `gm_revert`). NULL or repeated entries are refused before any
+/// point is reverted. `n = 0` is a no-op. The points must not be in use by other threads.
+///
+/// # Safety
+/// `points` NULL or valid for `n` handles.
+#[no_mangle]
+pub unsafe extern "C" fn gm_revert_batch(points: *const *mut gm_point, n: usize) -> gm_status {
+    boundary("gm_revert_batch", || {
+        if n == 0 {
+            return Ok(());
+        }
+        nonnull!(points);
+        // SAFETY: points non-NULL with n entries (contract).
+        for p in unsafe { batch_points(points, n) }? {
+            // SAFETY: non-NULL, valid, exclusive (contract); one &mut at a time.
+            unsafe { point_mut(p) }.point.revert();
+        }
+        Ok(())
+    })
+}
+
+/// Internal state variables of the latest state (trial if an update is pending, else committed),
+/// in the order `gm_state_names` lists (units: Pa for stresses, dimensionless otherwise; `p` and
+/// `eps_v` compression positive). `len` and `*written` count doubles; `*written` = count needed,
+/// also on `GM_ERR_BUFFER_TOO_SMALL`; `values = NULL, len = 0` is a size query returning GM_OK.
+/// Thread safety: not concurrently with an update of the same point.
+///
+/// # Safety
+/// `point` NULL or valid; `values` NULL or valid for `len` doubles; `written` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_state(
+    point: *const gm_point,
+    values: *mut f64,
+    len: usize,
+    written: *mut usize,
+) -> gm_status {
+    boundary("gm_state", || {
+        nonnull!(point, written);
+        // SAFETY: checked non-NULL; valid per contract.
+        let s = unsafe { point_ref(point) }.point.state();
+        // SAFETY: written non-NULL; values valid for len per contract.
+        unsafe { copy_out(&s, values, len, written, "doubles") }
+    })
+}
+
+/// Latest stress (trial if an update is pending, else committed): Pa, tension positive,
+/// Voigt (xx, yy, xy). Thread safety: not concurrently with an update of the same point.
+///
+/// # Safety
+/// `point` NULL or valid; `stress` NULL or valid for 3 doubles.
+#[no_mangle]
+pub unsafe extern "C" fn gm_stress(point: *const gm_point, stress: *mut f64) -> gm_status {
+    boundary("gm_stress", || {
+        nonnull!(point, stress);
+        // SAFETY: checked non-NULL; valid per contract.
+        let s = unsafe { point_ref(point) }.point.stress();
+        // SAFETY: checked non-NULL; room for 3 doubles per contract.
+        unsafe { write_slice(stress, &s) };
+        Ok(())
+    })
+}
+
+/// Save the COMMITTED state of a point (a pending trial is not saved) into a versioned,
+/// checksummed envelope (see `grainmat::material::persist`). `len`/`*written` count bytes;
+/// `*written` = bytes needed, also on `GM_ERR_BUFFER_TOO_SMALL`; `buf = NULL, len = 0` is a size
+/// query returning GM_OK. The buffer is caller-owned. Thread safety: not concurrently with an
+/// update of the same point.
+///
+/// # Safety
+/// `point` NULL or valid; `buf` NULL or valid for `len` bytes; `written` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_point_save(
+    point: *const gm_point,
+    buf: *mut u8,
+    len: usize,
+    written: *mut usize,
+) -> gm_status {
+    boundary("gm_point_save", || {
+        nonnull!(point, written);
+        // SAFETY: checked non-NULL; valid per contract.
+        let p = unsafe { point_ref(point) };
+        let bytes = persist::seal(p.law, &p.point.save_payload()?);
+        // SAFETY: written non-NULL; buf valid for len per contract.
+        unsafe { copy_out(&bytes, buf, len, written, "bytes") }
+    })
+}
+
+/// Create a point from a buffer written by `gm_point_save`. The buffer must come from a point of
+/// the same law and a compatible grainmat version: otherwise `GM_ERR_VERSION_MISMATCH`; a damaged
+/// or truncated buffer gives `GM_ERR_CORRUPT_DATA`. The loaded point has no pending trial and
+/// continues exactly (bitwise) as the saved one would have. The model supplies the parameters.
+///
+/// Ownership: `buf` is borrowed; on success `*out` receives a new caller-owned point (free with
+/// `gm_point_free`), not written on error. Thread-safe.
+///
+/// # Safety
+/// `model` NULL or valid; `buf` NULL or valid for `len` bytes; `out` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_point_load(
+    model: *const gm_model,
+    buf: *const u8,
+    len: usize,
+    out: *mut *mut gm_point,
+) -> gm_status {
+    boundary("gm_point_load", || {
+        nonnull!(model, buf, out);
+        // SAFETY: checked non-NULL; valid per contract.
+        let m = unsafe { model_ref(model) };
+        // SAFETY: buf non-NULL with len readable bytes (contract).
+        let bytes = unsafe { std::slice::from_raw_parts(buf, len) };
+        let payload = persist::open(bytes, m.shared.model.law())?;
+        let p = m.shared.model.load_point(payload)?;
+        let h = new_point_handle(&m.shared, p);
+        // SAFETY: out checked non-NULL; writable.
+        unsafe { write_one(out, h) };
+        Ok(())
+    })
+}
+
+/// Particles of the point's RVE in its latest state, 3 doubles per disc: x, y, r (m).
+/// `len`/`*written` count doubles (query with NULL/0 → GM_OK). Empty for closed-form laws.
+/// Thread safety: not concurrently with an update of the same point.
+///
+/// # Safety
+/// `point` NULL or valid; `xyr` NULL or valid for `len` doubles; `written` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_point_particles(
+    point: *const gm_point,
+    xyr: *mut f64,
+    len: usize,
+    written: *mut usize,
+) -> gm_status {
+    boundary("gm_point_particles", || {
+        nonnull!(point, written);
+        // SAFETY: checked non-NULL; valid per contract.
+        let v: Vec<f64> = unsafe { point_ref(point) }
+            .point
+            .particles()
+            .into_iter()
+            .flatten()
+            .collect();
+        // SAFETY: written non-NULL; xyr valid for len per contract.
+        unsafe { copy_out(&v, xyr, len, written, "doubles") }
+    })
+}
+
+/// Contacts of the point's RVE in its latest state, 5 doubles per contact: x1, y1, x2, y2 (m,
+/// centres of the two discs, the second possibly a periodic image) and the normal force fn (N).
+/// `len`/`*written` count doubles (query with NULL/0 → GM_OK). Empty for closed-form laws.
+/// Thread safety: not concurrently with an update of the same point.
+///
+/// # Safety
+/// `point` NULL or valid; `c` NULL or valid for `len` doubles; `written` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_point_contacts(
+    point: *const gm_point,
+    c: *mut f64,
+    len: usize,
+    written: *mut usize,
+) -> gm_status {
+    boundary("gm_point_contacts", || {
+        nonnull!(point, written);
+        // SAFETY: checked non-NULL; valid per contract.
+        let v: Vec<f64> = unsafe { point_ref(point) }
+            .point
+            .contacts()
+            .into_iter()
+            .flatten()
+            .collect();
+        // SAFETY: written non-NULL; c valid for len per contract.
+        unsafe { copy_out(&v, c, len, written, "doubles") }
+    })
+}
+
+/// Copy this thread's last error message (of the latest failing `gm_` call on this thread;
+/// successful calls leave it unchanged; empty if none) into `buf`, truncated to `len - 1` bytes
+/// and always NUL-terminated when `len > 0`. Returns the bytes needed for the whole message
+/// including the NUL, so `gm_last_error(NULL, 0)` queries the size. Thread-safe (per thread).
+///
+/// # Safety
+/// `buf` must be NULL or valid for `len` bytes.
+#[no_mangle]
+pub unsafe extern "C" fn gm_last_error(buf: *mut c_char, len: usize) -> usize {
+    catch_unwind(AssertUnwindSafe(|| {
+        let msg = LAST_ERROR
+            .try_with(|e| e.borrow().clone())
+            .unwrap_or_default();
+        let bytes = msg.as_bytes();
+        if !buf.is_null() && len > 0 {
+            let n = bytes.len().min(len - 1);
+            // SAFETY: buf valid for len > n bytes (contract).
+            unsafe {
+                write_slice(buf.cast::<u8>(), &bytes[..n]);
+                write_one(buf.add(n), 0);
+            }
+        }
+        bytes.len() + 1
+    }))
+    .unwrap_or(0)
+}
+
+pub mod umat;
