@@ -1,0 +1,244 @@
+//! Compiles the C programs in `tests/c/` with `cc -std=c11 -Wall -Wextra -Werror -pedantic`
+//! against the checked-in `include/grainmat.h`, links them to the cdylib built by this very
+//! `cargo test` run, and runs them (and once more with `-fsanitize=address,undefined` where the
+//! compiler supports it).
+//!
+//! Finding the cdylib: `cargo test` builds the library only as the rlib the test binaries link,
+//! so a `libgrainmat.so` lying in `target/` may be stale. The test therefore runs
+//! `cargo build --lib` itself, for the profile and target directory of its own binary
+//! (`target/<profile>/deps/<test>` → `target/<profile>/libgrainmat.so`); it is a no-op when the
+//! cdylib is fresh and needs no lock of the outer `cargo test`, which has finished building
+//! by the time tests run. The programs are linked with an rpath to that directory.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Directory holding a fresh `libgrainmat.so`: `cargo build --lib` for the profile of this test
+/// binary, into the same target directory (a no-op when the cdylib is up to date).
+fn lib_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let exe = std::env::current_exe().unwrap();
+        // target/<profile>/deps/<test binary>
+        let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
+        let target_dir = profile_dir.parent().unwrap().to_path_buf();
+        let profile = profile_dir
+            .file_name()
+            .unwrap()
+            .to_string_lossy()
+            .to_string();
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args(["build", "--lib", "--quiet"])
+            .arg("--target-dir")
+            .arg(&target_dir)
+            .current_dir(root());
+        if profile == "release" {
+            cmd.arg("--release");
+        } else if profile != "debug" {
+            cmd.args(["--profile", &profile]);
+        }
+        let st = cmd.status().expect("cannot run cargo");
+        assert!(st.success(), "cargo build --lib failed");
+        let so = profile_dir.join("libgrainmat.so");
+        assert!(
+            so.exists(),
+            "{} missing after cargo build --lib",
+            so.display()
+        );
+        profile_dir
+    })
+}
+
+fn build_dir() -> PathBuf {
+    let d = lib_dir().join("capi-c");
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+const WARN: [&str; 5] = ["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic"];
+const SAN: [&str; 3] = [
+    "-fsanitize=address,undefined",
+    "-fno-omit-frame-pointer",
+    "-fno-sanitize-recover=all",
+];
+
+fn cc() -> String {
+    std::env::var("CC").unwrap_or_else(|_| "cc".to_string())
+}
+
+/// Does the C compiler build and run a sanitized program here?
+fn sanitizers_work() -> bool {
+    static OK: OnceLock<bool> = OnceLock::new();
+    *OK.get_or_init(|| {
+        let dir = build_dir();
+        let src = dir.join("san_probe.c");
+        std::fs::write(&src, "int main(void) { return 0; }\n").unwrap();
+        let exe = dir.join("san_probe");
+        let built = Command::new(cc())
+            .args(SAN)
+            .arg(&src)
+            .arg("-o")
+            .arg(&exe)
+            .status()
+            .is_ok_and(|s| s.success());
+        let ok = built && Command::new(&exe).status().is_ok_and(|s| s.success());
+        if !ok {
+            eprintln!("WARNING: {} cannot build/run -fsanitize=address,undefined here: sanitizer runs SKIPPED", cc());
+        }
+        ok
+    })
+}
+
+/// Compile `sources` (relative to the repo root) into an executable.
+fn compile(name: &str, sources: &[&str], sanitize: bool) -> PathBuf {
+    let exe = build_dir().join(if sanitize {
+        format!("{name}-san")
+    } else {
+        name.to_string()
+    });
+    let mut cmd = Command::new(cc());
+    cmd.args(WARN);
+    if sanitize {
+        cmd.args(SAN);
+    }
+    cmd.arg("-O1")
+        .arg("-I")
+        .arg(root().join("include"))
+        .arg("-I")
+        .arg(root().join("tests/c"));
+    for s in sources {
+        cmd.arg(root().join(s));
+    }
+    cmd.arg("-o")
+        .arg(&exe)
+        .arg("-L")
+        .arg(lib_dir())
+        .arg(format!("-Wl,-rpath,{}", lib_dir().display()))
+        .args(["-lgrainmat", "-lpthread", "-lm"]);
+    let out = cmd.output().expect("cannot run the C compiler");
+    assert!(
+        out.status.success(),
+        "compiling {sources:?} failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    exe
+}
+
+/// Run an executable with extra environment; assert success; return stdout.
+fn run(exe: &Path, env: &[(&str, Option<&str>)]) -> String {
+    let mut cmd = Command::new(exe);
+    for (k, v) in env {
+        match v {
+            Some(v) => cmd.env(k, v),
+            None => cmd.env_remove(k),
+        };
+    }
+    cmd.env("ASAN_OPTIONS", "detect_leaks=1:abort_on_error=0");
+    let out = cmd.output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{} failed ({}):\nstdout:\n{stdout}\nstderr:\n{}",
+        exe.display(),
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    stdout
+}
+
+fn build_and_run(name: &str, sources: &[&str], env: &[(&str, Option<&str>)]) -> String {
+    let out = run(&compile(name, sources, false), env);
+    if sanitizers_work() {
+        let san = run(&compile(name, sources, true), env);
+        assert_eq!(out, san, "{name}: output differs under the sanitizers");
+    }
+    out
+}
+
+#[test]
+fn lifecycle_exact_elasticity_determinism_save_load_and_error_paths() {
+    let out = build_and_run("lifecycle", &["tests/c/lifecycle.c"], &[]);
+    assert!(out.contains("lifecycle: all checks passed"), "{out}");
+}
+
+#[test]
+fn batch_equals_singles_for_any_thread_count() {
+    let exe = compile("batch", &["tests/c/batch.c"], false);
+    let digests: Vec<String> = [None, Some("1"), Some("2")]
+        .iter()
+        .map(|t| run(&exe, &[("GM_NUM_THREADS", *t)]))
+        .collect();
+    assert!(digests[0].starts_with("batch digest "), "{}", digests[0]);
+    assert_eq!(
+        digests[0], digests[1],
+        "GM_NUM_THREADS=1 differs from the default pool"
+    );
+    assert_eq!(
+        digests[0], digests[2],
+        "GM_NUM_THREADS=2 differs from the default pool"
+    );
+    if sanitizers_work() {
+        let san = run(
+            &compile("batch", &["tests/c/batch.c"], true),
+            &[("GM_NUM_THREADS", Some("2"))],
+        );
+        assert_eq!(san, digests[0]);
+    }
+    // A malformed GM_NUM_THREADS is refused when the model is created.
+    let out = Command::new(&exe)
+        .env("GM_NUM_THREADS", "two")
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("GM_NUM_THREADS"));
+}
+
+#[test]
+fn two_pthreads_and_fresh_threads_per_call() {
+    let out = build_and_run("threads", &["tests/c/threads.c"], &[]);
+    assert!(out.contains("threads: all checks passed"), "{out}");
+}
+
+#[test]
+fn umat_called_as_abaqus_would() {
+    let out = build_and_run(
+        "umat_test",
+        &["tests/c/umat_test.c", "bindings/umat/umat.c"],
+        &[("GRAINMAT_SCENE", None)],
+    );
+    assert!(out.contains("umat: all checks passed"), "{out}");
+}
+
+#[test]
+fn readme_example_compiles_runs_and_matches_the_docs() {
+    let example = std::fs::read_to_string(root().join("tests/c/readme_example.c")).unwrap();
+    let docs = std::fs::read_to_string(root().join("docs/c-abi.md")).unwrap();
+    let start = docs
+        .find("```c\n")
+        .expect("docs/c-abi.md has no ```c block")
+        + 5;
+    let end = start + docs[start..].find("```").unwrap();
+    assert_eq!(
+        &docs[start..end],
+        example,
+        "the C example in docs/c-abi.md must be identical to tests/c/readme_example.c"
+    );
+    let lines = example.lines().count();
+    assert!((10..=30).contains(&lines), "example has {lines} lines");
+    let out = build_and_run("readme_example", &["tests/c/readme_example.c"], &[]);
+    // Uniaxial strain -1e-3 in xx: σxx = E(1-ν)/((1+ν)(1-2ν)) εxx.
+    let (e, nu) = (1e8f64, 0.3f64);
+    let sxx = e * (1.0 - nu) / ((1.0 + nu) * (1.0 - 2.0 * nu)) * -1e-3;
+    let got: f64 = out
+        .split("sxx = ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|v| v.parse().ok())
+        .unwrap_or_else(|| panic!("no stress printed: {out}"));
+    assert!((got - sxx).abs() <= 1e-5 * sxx.abs(), "{got} vs {sxx}");
+}
