@@ -1,0 +1,285 @@
+"""Python bindings for the grainmat C ABI (ctypes + numpy).
+
+Conventions are those of the C ABI (include/grainmat.h): SI units, tension positive, Voigt order
+(xx, yy, xy) with engineering shear, tangent ``D[i, j] = dsigma_i / deps_j``. ``p`` and ``eps_v``
+in the state are compression positive.
+
+The shared library is found via the environment variable ``GRAINMAT_LIB`` (path to
+``libgrainmat.so``) or else ``target/release/libgrainmat.so`` of the repository holding this file.
+
+Threads: a :class:`Model` may be shared by threads; a :class:`Point` is used by one thread at a
+time. Every failing call raises :class:`GrainmatError` carrying the status and message.
+"""
+
+import ctypes as _c
+import json as _json
+import os as _os
+from pathlib import Path as _Path
+
+import numpy as _np
+
+__all__ = [
+    "GrainmatError", "Model", "Point", "abi_version", "version", "library_path",
+    "TANGENT_ELASTIC", "TANGENT_CONSISTENT", "TANGENT_SECANT", "STATUS_NAMES",
+]
+
+STATUS_NAMES = {
+    0: "GM_OK", 1: "GM_ERR_NULL_ARGUMENT", 2: "GM_ERR_INVALID_SCENE", 3: "GM_ERR_INVALID_INPUT",
+    4: "GM_ERR_RVE_FAILURE", 5: "GM_ERR_BUFFER_TOO_SMALL", 6: "GM_ERR_VERSION_MISMATCH",
+    7: "GM_ERR_CORRUPT_DATA", 8: "GM_ERR_INVALID_STATE", 9: "GM_ERR_IO", 10: "GM_ERR_INTERNAL",
+}
+for _k, _v in STATUS_NAMES.items():
+    globals()[_v[3:] if _v != "GM_OK" else "OK"] = _k
+TANGENT_ELASTIC, TANGENT_CONSISTENT, TANGENT_SECANT = 0, 1, 2
+_TANGENTS = {"elastic": 0, "consistent": 1, "secant": 2}
+
+
+class GrainmatError(Exception):
+    """A grainmat call failed: ``status`` (int, a ``GM_*`` value), ``name`` and ``message``."""
+
+    def __init__(self, status, message):
+        self.status = int(status)
+        self.name = STATUS_NAMES.get(self.status, "GM_ERR_?")
+        self.message = message
+        super().__init__(f"{self.name} ({self.status}): {message}")
+
+
+def library_path():
+    """Path of the shared library that will be loaded."""
+    env = _os.environ.get("GRAINMAT_LIB")
+    if env:
+        return _Path(env)
+    return _Path(__file__).resolve().parents[3] / "target" / "release" / "libgrainmat.so"
+
+
+_P = _c.c_void_p
+_D = _c.POINTER(_c.c_double)
+_SZ = _c.POINTER(_c.c_size_t)
+_ST = _c.c_uint32
+
+
+def _load():
+    path = library_path()
+    if not path.exists():
+        raise OSError(f"grainmat library not found at {path} (build it with `cargo build --release` "
+                      "or set GRAINMAT_LIB)")
+    lib = _c.CDLL(str(path))
+    sig = {
+        "gm_abi_version": (_c.c_uint32, []),
+        "gm_version_string": (_c.c_char_p, []),
+        "gm_model_new": (_ST, [_c.c_char_p, _c.POINTER(_P)]),
+        "gm_model_free": (None, [_P]),
+        "gm_model_law": (_c.c_char_p, [_P]),
+        "gm_model_state_count": (_ST, [_P, _SZ]),
+        "gm_state_names": (_ST, [_P, _c.c_char_p, _c.c_size_t, _SZ]),
+        "gm_init_point": (_ST, [_P, _c.c_uint64, _c.POINTER(_P)]),
+        "gm_point_free": (None, [_P]),
+        "gm_update": (_ST, [_P, _D, _D, _D, _D]),
+        "gm_update_tangent": (_ST, [_P, _D, _c.c_uint32, _D, _D, _D]),
+        "gm_commit": (_ST, [_P]),
+        "gm_revert": (_ST, [_P]),
+        "gm_update_batch": (_ST, [_c.POINTER(_P), _c.c_size_t, _D, _D, _D, _D, _c.POINTER(_ST)]),
+        "gm_commit_batch": (_ST, [_c.POINTER(_P), _c.c_size_t]),
+        "gm_revert_batch": (_ST, [_c.POINTER(_P), _c.c_size_t]),
+        "gm_state": (_ST, [_P, _D, _c.c_size_t, _SZ]),
+        "gm_stress": (_ST, [_P, _D]),
+        "gm_point_save": (_ST, [_P, _c.POINTER(_c.c_uint8), _c.c_size_t, _SZ]),
+        "gm_point_load": (_ST, [_P, _c.POINTER(_c.c_uint8), _c.c_size_t, _c.POINTER(_P)]),
+        "gm_point_particles": (_ST, [_P, _D, _c.c_size_t, _SZ]),
+        "gm_point_contacts": (_ST, [_P, _D, _c.c_size_t, _SZ]),
+        "gm_last_error": (_c.c_size_t, [_c.c_char_p, _c.c_size_t]),
+    }
+    for name, (res, args) in sig.items():
+        f = getattr(lib, name)
+        f.restype = res
+        f.argtypes = args
+    return lib
+
+
+_lib = _load()
+
+
+def _last_error():
+    n = _lib.gm_last_error(None, 0)
+    buf = _c.create_string_buffer(n)
+    _lib.gm_last_error(buf, n)
+    return buf.value.decode("utf-8", "replace")
+
+
+def _check(status):
+    if status != 0:
+        raise GrainmatError(status, _last_error())
+
+
+def _dptr(a):
+    return a.ctypes.data_as(_D)
+
+
+def _vec3(x, what):
+    a = _np.ascontiguousarray(x, dtype=_np.float64)
+    if a.shape != (3,):
+        raise ValueError(f"{what} must have shape (3,), got {a.shape}")
+    return a
+
+
+def abi_version():
+    """ABI version of the loaded library (major*10000 + minor*100 + patch)."""
+    return _lib.gm_abi_version()
+
+
+def version():
+    """Crate version string of the loaded library."""
+    return _lib.gm_version_string().decode()
+
+
+def _tangent_code(tangent):
+    if isinstance(tangent, str):
+        if tangent not in _TANGENTS:
+            raise ValueError(f"tangent must be one of {sorted(_TANGENTS)}, got {tangent!r}")
+        return _TANGENTS[tangent]
+    return int(tangent)
+
+
+class Model:
+    """A constitutive model built from a scene (TOML/JSON text, or a dict turned into JSON).
+    Immutable; may be shared by threads."""
+
+    def __init__(self, scene):
+        if isinstance(scene, dict):
+            scene = _json.dumps(scene)
+        h = _P()
+        _check(_lib.gm_model_new(scene.encode("utf-8"), _c.byref(h)))
+        self._h = h
+        self.law = _lib.gm_model_law(h).decode()
+        n = _c.c_size_t()
+        _check(_lib.gm_model_state_count(h, _c.byref(n)))
+        self.state_count = n.value
+        w = _c.c_size_t()
+        _check(_lib.gm_state_names(h, None, 0, _c.byref(w)))
+        buf = _c.create_string_buffer(w.value)
+        _check(_lib.gm_state_names(h, buf, w.value, _c.byref(w)))
+        self.state_names = buf.value.decode().split("\n") if buf.value else []
+
+    def __del__(self):
+        h = getattr(self, "_h", None)
+        if h is not None and _lib is not None:
+            _lib.gm_model_free(h)
+            self._h = None
+
+    def point(self, point_id=0):
+        """A new material point in the initial state."""
+        h = _P()
+        _check(_lib.gm_init_point(self._h, int(point_id), _c.byref(h)))
+        return Point(h, self)
+
+    def load(self, data):
+        """A point from bytes written by :meth:`Point.save` (same law, compatible version)."""
+        data = bytes(data)
+        buf = (_c.c_uint8 * max(len(data), 1)).from_buffer_copy(data or b"\0")
+        h = _P()
+        _check(_lib.gm_point_load(self._h, buf, len(data), _c.byref(h)))
+        return Point(h, self)
+
+    @staticmethod
+    def _handles(points):
+        arr = (_P * max(len(points), 1))()
+        for k, p in enumerate(points):
+            arr[k] = p._h
+        return arr
+
+    def update_batch(self, points, dstrain, raise_on_error=True):
+        """Update distinct points in parallel (the pool of the first point's model).
+
+        ``dstrain``: (n, 3) total increments. Returns ``(stress (n,3), tangent (n,3,3),
+        step_ratio (n,), status (n,))``; rows of failed points are NaN. With ``raise_on_error``
+        the first failure raises :class:`GrainmatError` (after all points were processed)."""
+        n = len(points)
+        de = _np.ascontiguousarray(dstrain, dtype=_np.float64).reshape(n, 3)
+        s = _np.full((n, 3), _np.nan)
+        t = _np.full((n, 3, 3), _np.nan)
+        r = _np.full(n, _np.nan)
+        each = _np.zeros(n, dtype=_np.uint32)
+        st = _lib.gm_update_batch(self._handles(points), n, _dptr(de), _dptr(s), _dptr(t), _dptr(r),
+                                  each.ctypes.data_as(_c.POINTER(_ST)))
+        if st != 0 and raise_on_error:
+            raise GrainmatError(st, _last_error())
+        return s, t, r, each
+
+    def commit_batch(self, points):
+        _check(_lib.gm_commit_batch(self._handles(points), len(points)))
+
+    def revert_batch(self, points):
+        _check(_lib.gm_revert_batch(self._handles(points), len(points)))
+
+
+class Point:
+    """One material point; use from one thread at a time. Create with :meth:`Model.point`."""
+
+    def __init__(self, handle, model):
+        self._h = handle
+        self.model = model
+
+    def __del__(self):
+        h = getattr(self, "_h", None)
+        if h is not None and _lib is not None:
+            _lib.gm_point_free(h)
+            self._h = None
+
+    def update(self, dstrain, tangent=None):
+        """Integrate the total increment since the last commit. Returns ``(stress (3,),
+        tangent (3,3), step_ratio)``. ``tangent``: None (the scene's), "elastic", "consistent",
+        "secant" or a ``TANGENT_*`` code."""
+        de = _vec3(dstrain, "dstrain")
+        s = _np.empty(3)
+        t = _np.empty((3, 3))
+        r = _c.c_double()
+        if tangent is None:
+            _check(_lib.gm_update(self._h, _dptr(de), _dptr(s), _dptr(t), _c.byref(r)))
+        else:
+            _check(_lib.gm_update_tangent(self._h, _dptr(de), _tangent_code(tangent), _dptr(s),
+                                          _dptr(t), _c.byref(r)))
+        return s, t, r.value
+
+    def commit(self):
+        _check(_lib.gm_commit(self._h))
+
+    def revert(self):
+        _check(_lib.gm_revert(self._h))
+
+    def stress(self):
+        s = _np.empty(3)
+        _check(_lib.gm_stress(self._h, _dptr(s)))
+        return s
+
+    def state(self):
+        """Internal variables (latest state) in the order of ``model.state_names``."""
+        v = _np.empty(max(self.model.state_count, 1))
+        w = _c.c_size_t()
+        _check(_lib.gm_state(self._h, _dptr(v), len(v), _c.byref(w)))
+        return v[: w.value].copy()
+
+    def state_dict(self):
+        return dict(zip(self.model.state_names, self.state().tolist()))
+
+    def save(self):
+        """The committed state as versioned bytes (see :meth:`Model.load`)."""
+        w = _c.c_size_t()
+        _check(_lib.gm_point_save(self._h, None, 0, _c.byref(w)))
+        buf = (_c.c_uint8 * w.value)()
+        _check(_lib.gm_point_save(self._h, buf, w.value, _c.byref(w)))
+        return bytes(buf)
+
+    def _doubles(self, fn, per):
+        w = _c.c_size_t()
+        _check(fn(self._h, None, 0, _c.byref(w)))
+        v = _np.empty(max(w.value, 1))
+        _check(fn(self._h, _dptr(v), len(v), _c.byref(w)))
+        return v[: w.value].reshape(-1, per).copy()
+
+    def particles(self):
+        """(n, 3) array of x, y, r (m); empty for closed-form laws."""
+        return self._doubles(_lib.gm_point_particles, 3)
+
+    def contacts(self):
+        """(n, 5) array of x1, y1, x2, y2 (m), fn (N); empty for closed-form laws."""
+        return self._doubles(_lib.gm_point_contacts, 5)

@@ -1,0 +1,89 @@
+//! Runs the Python binding's own tests (`bindings/python/tests`, unittest) against the cdylib of
+//! this build, so that `cargo test --release` covers them.
+//!
+//! Interpreter: `$GM_PYTHON` if set, else the first of `python3`, `/usr/bin/python3` that can
+//! import numpy. No interpreter with numpy is a test FAILURE (install `python3-numpy` or
+//! `pip install numpy`), not a skip.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// `cargo build --lib` for the profile and target dir of this test binary; returns the cdylib.
+fn cdylib() -> PathBuf {
+    let exe = std::env::current_exe().unwrap();
+    let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
+    let target_dir = profile_dir.parent().unwrap().to_path_buf();
+    let profile = profile_dir
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .to_string();
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.args(["build", "--lib", "--quiet"])
+        .arg("--target-dir")
+        .arg(&target_dir)
+        .current_dir(root());
+    if profile == "release" {
+        cmd.arg("--release");
+    } else if profile != "debug" {
+        cmd.args(["--profile", &profile]);
+    }
+    assert!(
+        cmd.status().expect("cannot run cargo").success(),
+        "cargo build --lib failed"
+    );
+    let so = profile_dir.join("libgrainmat.so");
+    assert!(so.exists(), "{} missing", so.display());
+    so
+}
+
+fn python_with_numpy() -> String {
+    let candidates: Vec<String> = match std::env::var("GM_PYTHON") {
+        Ok(p) => vec![p],
+        Err(_) => vec!["python3".into(), "/usr/bin/python3".into()],
+    };
+    for py in &candidates {
+        let ok = Command::new(py)
+            .args(["-c", "import numpy"])
+            .output()
+            .is_ok_and(|o| o.status.success());
+        if ok {
+            return py.clone();
+        }
+    }
+    panic!(
+        "no Python interpreter with numpy among {candidates:?}: install python3-numpy (apt) or \
+         `pip install numpy` (scripts/setup.sh should), or set GM_PYTHON"
+    );
+}
+
+#[test]
+fn python_binding_unittests() {
+    let so = cdylib();
+    let py = python_with_numpy();
+    let out = Command::new(&py)
+        .args(["-m", "unittest", "discover", "-v", "-s"])
+        .arg(root().join("bindings/python/tests"))
+        .env("PYTHONPATH", root().join("bindings/python"))
+        .env("GRAINMAT_LIB", &so)
+        .env_remove("GM_NUM_THREADS")
+        .current_dir(root())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{py} unittest failed:\n{stderr}");
+    let ran: usize = stderr
+        .split("Ran ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(
+        ran >= 7 && stderr.contains("\nOK"),
+        "expected >= 7 Python tests to pass:\n{stderr}"
+    );
+}
