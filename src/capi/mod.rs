@@ -986,4 +986,5 @@ pub unsafe extern "C" fn gm_last_error(buf: *mut c_char, len: usize) -> usize {
     .unwrap_or(0)
 }
 
+pub mod safe;
 pub mod umat;
