@@ -240,8 +240,8 @@ gm_status gm_revert(gm_point *point);
 // outputs are not written and its committed state is untouched. Argument errors (NULL arrays,
 // NULL or repeated points) write nothing at all. `n = 0` is a no-op.
 //
-// Thread safety: the points must not be used by other threads during the call; input and output
-// arrays are only read/written by the calling thread (they may even overlap).
+// Thread safety: the points and arrays must not be used by other threads during the call; the
+// arrays must not overlap one another.
 //
 // # Safety
 // All arrays NULL or valid for their sizes above; handles valid.

@@ -680,8 +680,8 @@ fn check_len(n: usize, per: usize) -> GmResult<usize> {
 /// outputs are not written and its committed state is untouched. Argument errors (NULL arrays,
 /// NULL or repeated points) write nothing at all. `n = 0` is a no-op.
 ///
-/// Thread safety: the points must not be used by other threads during the call; input and output
-/// arrays are only read/written by the calling thread (they may even overlap).
+/// Thread safety: the points and arrays must not be used by other threads during the call; the
+/// arrays must not overlap one another.
 ///
 /// # Safety
 /// All arrays NULL or valid for their sizes above; handles valid.
@@ -703,64 +703,58 @@ pub unsafe extern "C" fn gm_update_batch(
         let n9 = check_len(n, 9)?;
         // SAFETY: points non-NULL with n entries (contract).
         let ptrs = unsafe { batch_points(points, n) }?;
-        let mut de = vec![0.0; 3 * n];
-        // SAFETY: dstrain non-NULL with 3n doubles (contract); copied into our own buffer, so
-        // overlap with the outputs is harmless.
-        unsafe { std::ptr::copy_nonoverlapping(dstrain, de.as_mut_ptr(), 3 * n) };
+        let n3 = 3 * n;
+        // SAFETY: the arrays are non-NULL, valid for the documented sizes and do not overlap
+        // each other (contract); nothing else accesses them during the call.
+        let (de, st, tg, sr, ea) = unsafe {
+            (
+                std::slice::from_raw_parts(dstrain, n3),
+                std::slice::from_raw_parts_mut(stress, n3),
+                std::slice::from_raw_parts_mut(tangent, n9),
+                std::slice::from_raw_parts_mut(step_ratio, n),
+                std::slice::from_raw_parts_mut(each, n),
+            )
+        };
         // SAFETY: handles are valid, non-NULL and pairwise distinct (checked), and not used by
         // other threads during the call (contract): the &mut are exclusive.
         let mut pts: Vec<&mut gm_point> = ptrs.iter().map(|&p| unsafe { point_mut(p) }).collect();
-        let pool = pts[0].shared.clone();
-        let results: Vec<GmResult<Response>> = pool.pool()?.install(|| {
+        let shared = pts[0].shared.clone();
+        let first: Option<(usize, GmError)> = shared.pool()?.install(|| {
             pts.par_iter_mut()
                 .zip(de.par_chunks(3))
-                .map(|(p, d)| {
+                .zip(st.par_chunks_mut(3))
+                .zip(tg.par_chunks_mut(9))
+                .zip(sr.par_iter_mut())
+                .zip(ea.par_iter_mut())
+                .enumerate()
+                .filter_map(|(k, (((((p, d), s), t), r), e))| {
                     let d = [d[0], d[1], d[2]];
-                    catch_unwind(AssertUnwindSafe(|| update_point(p, &d, None))).unwrap_or_else(
-                        |e| {
+                    let res = catch_unwind(AssertUnwindSafe(|| update_point(p, &d, None)))
+                        .unwrap_or_else(|e| {
                             Err(GmError::new(
                                 ErrorKind::Internal,
                                 format!("caught panic: {}", panic_message(e.as_ref())),
                             ))
-                        },
-                    )
-                })
-                .collect()
-        });
-        let mut st = vec![0.0; 3 * n];
-        let mut tg = vec![0.0; n9];
-        let mut sr = vec![0.0; n];
-        let mut ea = vec![GM_OK; n];
-        let mut first: Option<GmError> = None;
-        for (k, r) in results.into_iter().enumerate() {
-            match r {
-                Ok(r) => {
-                    st[3 * k..3 * k + 3].copy_from_slice(&r.stress);
-                    tg[9 * k..9 * k + 9].copy_from_slice(&flatten_tangent(&r.tangent));
-                    sr[k] = r.step_ratio;
-                }
-                Err(e) => {
-                    ea[k] = status_of(e.kind);
-                    if first.is_none() {
-                        first = Some(GmError::new(e.kind, format!("point {k}: {}", e.message)));
+                        });
+                    match res {
+                        Ok(resp) => {
+                            s.copy_from_slice(&resp.stress);
+                            t.copy_from_slice(&flatten_tangent(&resp.tangent));
+                            *r = resp.step_ratio;
+                            *e = GM_OK;
+                            None
+                        }
+                        Err(err) => {
+                            *e = status_of(err.kind);
+                            Some((k, err))
+                        }
                     }
-                }
-            }
-        }
-        // Copy out: successful points' outputs, every point's status.
-        for k in 0..n {
-            if ea[k] == GM_OK {
-                // SAFETY: arrays non-NULL with the documented sizes (contract); k < n.
-                unsafe {
-                    write_slice(stress.add(3 * k), &st[3 * k..3 * k + 3]);
-                    write_slice(tangent.add(9 * k), &tg[9 * k..9 * k + 9]);
-                    write_one(step_ratio.add(k), sr[k]);
-                }
-            }
-        }
-        // SAFETY: each non-NULL with n entries (contract).
-        unsafe { write_slice(each, &ea) };
-        first.map_or(Ok(()), Err)
+                })
+                .min_by_key(|(k, _)| *k)
+        });
+        first.map_or(Ok(()), |(k, e)| {
+            Err(GmError::new(e.kind, format!("point {k}: {}", e.message)))
+        })
     })
 }
 
