@@ -243,21 +243,21 @@ unsafe fn copy_out<T: Copy>(
     written: *mut usize,
     unit: &str,
 ) -> GmResult<()> {
+    if buf.is_null() && len > 0 {
+        return Err(GmError::new(
+            ErrorKind::NullArgument,
+            "argument `buf` is NULL but len > 0",
+        ));
+    }
     // SAFETY: `written` was checked non-NULL by the caller and is valid per contract.
     unsafe { write_one(written, data.len()) };
-    if buf.is_null() && len == 0 {
+    if buf.is_null() {
         return Ok(());
     }
     if len < data.len() {
         return Err(GmError::new(
             ErrorKind::BufferTooSmall,
             format!("buffer holds {len} {unit}, {} needed", data.len()),
-        ));
-    }
-    if buf.is_null() {
-        return Err(GmError::new(
-            ErrorKind::NullArgument,
-            "argument `buf` is NULL but len > 0",
         ));
     }
     // SAFETY: buf is non-NULL with room for len >= data.len() elements (caller contract).

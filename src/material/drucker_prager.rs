@@ -584,6 +584,59 @@ mod tests {
         assert!(e.message.contains("initial_stress"), "{}", e.message);
     }
 
+    /// Mixed control: prescribe Δεxx, find (Δεyy, Δγ) with σyy = σyy0, σxy = 0 by Newton with
+    /// the returned tangent. The consistent tangent converges quadratically; the elastic one
+    /// only linearly.
+    fn newton_iterations(kind: TangentKind) -> (usize, Vec<f64>) {
+        let m = model(2e6, None);
+        let mut p = m.init_point(0).unwrap();
+        let target = [-1e5, 0.0];
+        let mut de = [-3e-3, 0.0, 0.0];
+        let mut res = Vec::new();
+        for it in 0..200 {
+            let r = p.update_with(&de, kind).unwrap();
+            let f = [r.stress[1] - target[0], r.stress[2] - target[1]];
+            let norm = (f[0] * f[0] + f[1] * f[1]).sqrt();
+            res.push(norm);
+            if norm < 1e-6 {
+                return (it, res);
+            }
+            // Solve the 2×2 block [D11 D12; D21 D22] (rows yy, xy; columns yy, γ).
+            let (a, b, c, d) = (
+                r.tangent[1][1],
+                r.tangent[1][2],
+                r.tangent[2][1],
+                r.tangent[2][2],
+            );
+            let det = a * d - b * c;
+            de[1] -= (d * f[0] - b * f[1]) / det;
+            de[2] -= (-c * f[0] + a * f[1]) / det;
+        }
+        (200, res)
+    }
+
+    #[test]
+    fn consistent_tangent_gives_quadratic_newton_convergence() {
+        let (n_cons, res) = newton_iterations(TangentKind::Consistent);
+        let (n_el, _) = newton_iterations(TangentKind::Elastic);
+        eprintln!("Newton: consistent {n_cons} iterations {res:?}; elastic {n_el}");
+        assert!(
+            n_cons <= 8,
+            "consistent tangent took {n_cons} iterations: {res:?}"
+        );
+        assert!(
+            n_el > 2 * n_cons,
+            "elastic tangent took {n_el}, consistent {n_cons}"
+        );
+        // Quadratic: r_{k+1} <= C r_k^2 on the last steps before convergence (relative to 1e5 Pa).
+        let rel: Vec<f64> = res.iter().map(|r| r / 1e5).collect();
+        let k = rel.len() - 1;
+        assert!(k >= 2, "{res:?}");
+        let ratio = rel[k - 1] / (rel[k - 2] * rel[k - 2]);
+        assert!(ratio < 1e3, "not quadratic: residuals {res:?}");
+        assert!(rel[k - 1] < 1e-3 * rel[k - 2], "not superlinear: {res:?}");
+    }
+
     fn m_params() -> DruckerPragerParams {
         DruckerPragerParams {
             young: 1e8,
