@@ -1053,7 +1053,7 @@ mod tests {
         assert!(safe::last_error().contains("law bug on purpose"));
         assert_eq!((s, r), ([7.0; 3], 7.0), "outputs written on a panic");
 
-        let mut de = vec![-1e-3; 12];
+        let mut de = [-1e-3; 12];
         de[6] = 1.0; // point 2 panics
         let (mut bs, mut bt, mut br, mut each) =
             (vec![0.0; 12], vec![0.0; 36], vec![0.0; 4], vec![99; 4]);
