@@ -3,56 +3,16 @@
 //! `cargo test` run, and runs them (and once more with `-fsanitize=address,undefined` where the
 //! compiler supports it).
 //!
-//! Finding the cdylib: `cargo test` builds the library only as the rlib the test binaries link,
-//! so a `libgrainmat.so` lying in `target/` may be stale. The test therefore runs
-//! `cargo build --lib` itself, for the profile and target directory of its own binary
-//! (`target/<profile>/deps/<test>` → `target/<profile>/libgrainmat.so`); it is a no-op when the
-//! cdylib is fresh and needs no lock of the outer `cargo test`, which has finished building
-//! by the time tests run. The programs are linked with an rpath to that directory.
+//! Finding the cdylib: see `tests/support/cdylib.rs` (a `cargo build --lib` of the same profile
+//! into `target/capi-cdylib/`). The programs are linked with an rpath to that directory.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::OnceLock;
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// Directory holding a fresh `libgrainmat.so`: `cargo build --lib` for the profile of this test
-/// binary, into the same target directory (a no-op when the cdylib is up to date).
-fn lib_dir() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let exe = std::env::current_exe().unwrap();
-        // target/<profile>/deps/<test binary>
-        let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-        let target_dir = profile_dir.parent().unwrap().to_path_buf();
-        let profile = profile_dir
-            .file_name()
-            .unwrap()
-            .to_string_lossy()
-            .to_string();
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["build", "--lib", "--quiet"])
-            .arg("--target-dir")
-            .arg(&target_dir)
-            .current_dir(root());
-        if profile == "release" {
-            cmd.arg("--release");
-        } else if profile != "debug" {
-            cmd.args(["--profile", &profile]);
-        }
-        let st = cmd.status().expect("cannot run cargo");
-        assert!(st.success(), "cargo build --lib failed");
-        let so = profile_dir.join("libgrainmat.so");
-        assert!(
-            so.exists(),
-            "{} missing after cargo build --lib",
-            so.display()
-        );
-        profile_dir
-    })
-}
+#[path = "support/cdylib.rs"]
+mod cdylib;
+use cdylib::{lib_dir, root};
 
 fn build_dir() -> PathBuf {
     let d = lib_dir().join("capi-c");
@@ -241,4 +201,25 @@ fn readme_example_compiles_runs_and_matches_the_docs() {
         .and_then(|v| v.parse().ok())
         .unwrap_or_else(|| panic!("no stress printed: {out}"));
     assert!((got - sxx).abs() <= 1e-5 * sxx.abs(), "{got} vs {sxx}");
+}
+
+#[test]
+fn dem_rve_lifecycle_batch_and_save_load() {
+    let exe = compile("dem", &["tests/c/dem.c"], false);
+    let outs: Vec<String> = [Some("1"), Some("2")]
+        .iter()
+        .map(|t| run(&exe, &[("GM_NUM_THREADS", *t)]))
+        .collect();
+    assert!(outs[0].starts_with("dem digest "), "{}", outs[0]);
+    assert_eq!(
+        outs[0], outs[1],
+        "DEM batch differs between GM_NUM_THREADS=1 and 2"
+    );
+    if sanitizers_work() {
+        let san = run(
+            &compile("dem", &["tests/c/dem.c"], true),
+            &[("GM_NUM_THREADS", Some("2"))],
+        );
+        assert_eq!(san, outs[0]);
+    }
 }

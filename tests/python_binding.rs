@@ -5,40 +5,15 @@
 //! import numpy. No interpreter with numpy is a test FAILURE (install `python3-numpy` or
 //! `pip install numpy`), not a skip.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Command;
 
-fn root() -> &'static Path {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-}
+#[path = "support/cdylib.rs"]
+mod cdylib;
+use cdylib::{lib_dir, root};
 
-/// `cargo build --lib` for the profile and target dir of this test binary; returns the cdylib.
 fn cdylib() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let profile_dir = exe.parent().unwrap().parent().unwrap().to_path_buf();
-    let target_dir = profile_dir.parent().unwrap().to_path_buf();
-    let profile = profile_dir
-        .file_name()
-        .unwrap()
-        .to_string_lossy()
-        .to_string();
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["build", "--lib", "--quiet"])
-        .arg("--target-dir")
-        .arg(&target_dir)
-        .current_dir(root());
-    if profile == "release" {
-        cmd.arg("--release");
-    } else if profile != "debug" {
-        cmd.args(["--profile", &profile]);
-    }
-    assert!(
-        cmd.status().expect("cannot run cargo").success(),
-        "cargo build --lib failed"
-    );
-    let so = profile_dir.join("libgrainmat.so");
-    assert!(so.exists(), "{} missing", so.display());
-    so
+    lib_dir().join("libgrainmat.so")
 }
 
 fn python_with_numpy() -> String {
@@ -83,7 +58,7 @@ fn python_binding_unittests() {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
     assert!(
-        ran >= 7 && stderr.contains("\nOK"),
-        "expected >= 7 Python tests to pass:\n{stderr}"
+        ran >= 8 && stderr.contains("\nOK"),
+        "expected >= 8 Python tests to pass:\n{stderr}"
     );
 }

@@ -153,5 +153,30 @@ class DruckerPrager(unittest.TestCase):
         self.assertEqual(bp[0].save(), q.save())
 
 
+class DemRve(unittest.TestCase):
+    def test_tiny_rve_batch_save_load_and_geometry(self):
+        m = gm.Model('[law]\nkind = "dem_rve"\n[law.rve.particles]\ncount = 150\n')
+        self.assertEqual(m.law, "dem_rve")
+        self.assertIn("void_ratio", m.state_names)
+        pts = [m.point(k) for k in range(3)]
+        twin = [m.point(k) for k in range(3)]
+        de = np.array([[-1e-4, 0, 0], [0, -1e-4, 5e-5], [5e-5, -5e-5, 0]])
+        s, t, r, each = m.update_batch(pts, de)
+        for k in range(3):
+            s1, t1, r1 = twin[k].update(de[k])
+            self.assertEqual(s1.tobytes(), s[k].tobytes())
+            self.assertEqual(t1.tobytes(), t[k].tobytes())
+        m.commit_batch(pts)
+        xyr = pts[0].particles()
+        self.assertEqual(xyr.shape, (150, 3))
+        self.assertTrue(np.all(xyr[:, 2] > 0))
+        self.assertEqual(pts[0].contacts().shape[1], 5)
+        q = m.load(pts[1].save())
+        a = pts[1].update([-1e-4, 1e-4, 0])
+        b = q.update([-1e-4, 1e-4, 0])
+        self.assertEqual(a[0].tobytes(), b[0].tobytes())
+        self.assertGreater(pts[1].state_dict()["p"], 0.0)
+
+
 if __name__ == "__main__":
     unittest.main()
