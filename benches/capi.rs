@@ -74,7 +74,8 @@ fn benches(c: &mut Criterion) {
         Ok(path) => std::fs::read_to_string(path).expect("GM_BENCH_DEM_SCENE unreadable"),
         Err(_) => "threads = 2\n[law]\nkind = \"dem_rve\"\n".to_string(),
     };
-    batch(c, "dem_rve", &dem, 4, 1e-5, true);
+    // A representative FEM increment (strain components up to 1e-4) from the committed state.
+    batch(c, "dem_rve", &dem, 4, 1e-4, true);
 }
 
 criterion_group!(capi, benches);
