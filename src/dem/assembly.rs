@@ -14,7 +14,7 @@
 //! whatever the thread count.
 
 use super::cell::PeriodicCell;
-use super::contact::{evaluate_chunk, Kinematics, PairForce};
+use super::contact::{evaluate_chunk, pack_hot, HotDisc, Kinematics, PairForce};
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
 use super::particles::Particles;
@@ -59,6 +59,9 @@ pub struct Assembly {
     /// Derived from `forces`; not saved (a gather rebuilds it bitwise).
     #[serde(skip)]
     disc_sums: Vec<[f64; 3]>,
+    /// Scratch: packed copy of the disc kinematics for the contact loop.
+    #[serde(skip)]
+    hot: Vec<HotDisc>,
     h_build_inv: Mat2,
     disp_bound: f64,
     /// Affine velocity gradient of the last step (1/s).
@@ -144,6 +147,7 @@ impl Assembly {
             adj: Vec::new(),
             chunk_ends: Vec::new(),
             disc_sums: Vec::new(),
+            hot: Vec::new(),
             h_build_inv: Mat2::identity(),
             disp_bound: 0.0,
             lvel: Mat2::zeros(),
@@ -292,12 +296,14 @@ impl Assembly {
     /// Re-evaluate contact forces at the current positions, advancing tangential history by
     /// the relative motion over `dt_hist` seconds (0: no history change).
     pub fn evaluate_forces(&mut self, dt_hist: f64) -> [f64; 4] {
+        pack_hot(&self.particles, &mut self.hot);
         self.evaluate::<true>(dt_hist)
     }
 
+    /// Evaluate forces from the packed copy `hot`, which must match the disc arrays.
     fn evaluate<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
         let k = Kinematics {
-            p: &self.particles,
+            hot: &self.hot,
             cell: &self.cell,
             lvel: &self.lvel,
             dt: dt_hist,
@@ -378,6 +384,8 @@ impl Assembly {
         self.disp_bound += vmax2.sqrt() * dt;
         if self.needs_rebuild() {
             self.rebuild()?;
+            // Wrapping moved discs by lattice vectors: refresh the packed copy.
+            pack_hot(&self.particles, &mut self.hot);
         }
         let acc = self.evaluate::<WITH_STRESS>(dt);
         self.steps += 1;
@@ -388,36 +396,57 @@ impl Assembly {
     fn integrate(&mut self, m: &Mat2, spin: f64) -> f64 {
         let dt = self.dt;
         let alpha = self.contact.damping;
+        let n = self.particles.len();
+        self.hot.resize(n, HotDisc::default());
         let sums = &self.disc_sums;
         let p = &mut self.particles;
         let (m00, m01, m10, m11) = (m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
-        let kernel = |base: usize,
-                      x: &mut [f64],
-                      y: &mut [f64],
-                      vx: &mut [f64],
-                      vy: &mut [f64],
-                      om: &mut [f64],
-                      r: &[f64],
-                      inv_m: &[f64],
-                      inv_i: &[f64]|
-         -> f64 {
+        // One chunk of discs. Every slice is cut to the same length so that the indexing
+        // below needs no bounds checks; the packed copy for the contact loop is written too.
+        let kernel = |c: DiscChunk<'_>| -> f64 {
+            let n = c.x.len();
+            let (x, y, vx, vy, om) = (
+                c.x,
+                &mut c.y[..n],
+                &mut c.vx[..n],
+                &mut c.vy[..n],
+                &mut c.om[..n],
+            );
+            let (r, inv_m, inv_i, sums, hot) = (
+                &c.r[..n],
+                &c.inv_m[..n],
+                &c.inv_i[..n],
+                &c.sums[..n],
+                &mut c.hot[..n],
+            );
             let mut vmax2 = 0.0f64;
-            for l in 0..x.len() {
-                let k = base + l;
-                let [mut fx, mut fy, mut tq] = sums[k];
+            for l in 0..n {
+                let [mut fx, mut fy, mut tq] = sums[l];
                 tq *= r[l];
                 let wf = om[l] - spin;
                 fx -= alpha * fx.abs() * sign(vx[l]);
                 fy -= alpha * fy.abs() * sign(vy[l]);
                 tq -= alpha * tq.abs() * sign(wf);
-                vx[l] += fx * inv_m[l] * dt;
-                vy[l] += fy * inv_m[l] * dt;
-                om[l] += tq * inv_i[l] * dt;
+                let vxn = vx[l] + fx * inv_m[l] * dt;
+                let vyn = vy[l] + fy * inv_m[l] * dt;
+                let omn = om[l] + tq * inv_i[l] * dt;
                 let (x0, y0) = (x[l], y[l]);
-                x[l] = m00 * x0 + m01 * y0 + vx[l] * dt;
-                y[l] = m10 * x0 + m11 * y0 + vy[l] * dt;
+                let xn = m00 * x0 + m01 * y0 + vxn * dt;
+                let yn = m10 * x0 + m11 * y0 + vyn * dt;
+                vx[l] = vxn;
+                vy[l] = vyn;
+                om[l] = omn;
+                x[l] = xn;
+                y[l] = yn;
+                hot[l] = HotDisc {
+                    x: xn,
+                    y: yn,
+                    vx: vxn,
+                    vy: vyn,
+                    wr: omn * r[l],
+                };
                 // NaN-propagating maximum: a non-finite velocity poisons vmax2.
-                let v2 = vx[l] * vx[l] + vy[l] * vy[l] + 0.0 * om[l];
+                let v2 = vxn * vxn + vyn * vyn + 0.0 * omn;
                 vmax2 = if v2 > vmax2 || v2.is_nan() { v2 } else { vmax2 };
             }
             vmax2
@@ -439,23 +468,38 @@ impl Assembly {
                 .zip(p.r.par_chunks(DISC_CHUNK))
                 .zip(p.inv_m.par_chunks(DISC_CHUNK))
                 .zip(p.inv_i.par_chunks(DISC_CHUNK))
-                .enumerate()
-                .map(|(c, (((((((x, y), vx), vy), om), r), im), ii))| {
-                    kernel(c * DISC_CHUNK, x, y, vx, vy, om, r, im, ii)
-                })
+                .zip(sums.par_chunks(DISC_CHUNK))
+                .zip(self.hot.par_chunks_mut(DISC_CHUNK))
+                .map(
+                    |(((((((((x, y), vx), vy), om), r), inv_m), inv_i), sums), hot)| {
+                        kernel(DiscChunk {
+                            x,
+                            y,
+                            vx,
+                            vy,
+                            om,
+                            r,
+                            inv_m,
+                            inv_i,
+                            sums,
+                            hot,
+                        })
+                    },
+                )
                 .reduce(|| 0.0, fold)
         } else {
-            kernel(
-                0,
-                &mut p.x,
-                &mut p.y,
-                &mut p.vx,
-                &mut p.vy,
-                &mut p.omega,
-                &p.r,
-                &p.inv_m,
-                &p.inv_i,
-            )
+            kernel(DiscChunk {
+                x: &mut p.x,
+                y: &mut p.y,
+                vx: &mut p.vx,
+                vy: &mut p.vy,
+                om: &mut p.omega,
+                r: &p.r,
+                inv_m: &p.inv_m,
+                inv_i: &p.inv_i,
+                sums,
+                hot: &mut self.hot,
+            })
         }
     }
 
@@ -534,6 +578,20 @@ impl Assembly {
         });
         e
     }
+}
+
+/// The arrays of one chunk of discs, for the integration kernel.
+struct DiscChunk<'a> {
+    x: &'a mut [f64],
+    y: &'a mut [f64],
+    vx: &'a mut [f64],
+    vy: &'a mut [f64],
+    om: &'a mut [f64],
+    r: &'a [f64],
+    inv_m: &'a [f64],
+    inv_i: &'a [f64],
+    sums: &'a [[f64; 3]],
+    hot: &'a mut [HotDisc],
 }
 
 /// Split the Verlet list and its per-pair arrays into the work chunks ending at `ends`.

@@ -25,9 +25,35 @@ pub struct PairForce {
     pub fn_: f64,
 }
 
+/// What the contact loop reads of one disc, packed in one cache line: the loop reads discs
+/// by random index, so one line per disc beats six scattered arrays. Rebuilt from the
+/// structure-of-arrays storage before each force evaluation.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub struct HotDisc {
+    pub x: f64,
+    pub y: f64,
+    pub vx: f64,
+    pub vy: f64,
+    /// `ω·r` (m/s).
+    pub wr: f64,
+}
+
+/// Fill `hot` from the disc arrays.
+pub fn pack_hot(p: &Particles, hot: &mut Vec<HotDisc>) {
+    hot.clear();
+    hot.extend((0..p.len()).map(|k| HotDisc {
+        x: p.x[k],
+        y: p.y[k],
+        vx: p.vx[k],
+        vy: p.vy[k],
+        wr: p.omega[k] * p.r[k],
+    }));
+}
+
 /// Inputs of one force evaluation that are the same for every pair.
 pub struct Kinematics<'a> {
-    pub p: &'a Particles,
+    pub hot: &'a [HotDisc],
     pub cell: &'a PeriodicCell,
     /// Affine velocity gradient of the last step, `(M − I)/dt` (1/s).
     pub lvel: &'a Mat2,
@@ -55,7 +81,7 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     out: &mut [PairForce],
     disc: &mut [[f64; 3]],
 ) -> [f64; 4] {
-    let p = k.p;
+    let hot = k.hot;
     let h = &k.cell.h;
     let (h00, h01, h10, h11) = (h[(0, 0)], h[(0, 1)], h[(1, 0)], h[(1, 1)]);
     let (l00, l01, l10, l11) = (
@@ -71,8 +97,9 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         let i = q.i as usize;
         let j = q.j as usize;
         let (sx, sy) = (q.sx as f64, q.sy as f64);
-        let dx = p.x[j] + h00 * sx + h01 * sy - p.x[i];
-        let dy = p.y[j] + h10 * sx + h11 * sy - p.y[i];
+        let (a, b) = (&hot[i], &hot[j]);
+        let dx = b.x + h00 * sx + h01 * sy - a.x;
+        let dy = b.y + h10 * sx + h11 * sy - a.y;
         let d2 = dx * dx + dy * dy;
         // Branch-free: pairs of the Verlet list that do not touch get zero force and history
         // (most pairs touch, and a mispredicted branch costs more than the arithmetic).
@@ -83,9 +110,9 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         let ny = dy * inv_d;
         let fnrm = if touch { q.kn * (q.rsum - d) } else { 0.0 };
         // Relative velocity of the contact points (j minus i), tangential component.
-        let rvx = p.vx[j] - p.vx[i] + l00 * dx + l01 * dy;
-        let rvy = p.vy[j] - p.vy[i] + l10 * dx + l11 * dy;
-        let vt = -rvx * ny + rvy * nx - (p.omega[i] * p.r[i] + p.omega[j] * p.r[j]);
+        let rvx = b.vx - a.vx + l00 * dx + l01 * dy;
+        let rvy = b.vy - a.vy + l10 * dx + l11 * dy;
+        let vt = -rvx * ny + rvy * nx - (a.wr + b.wr);
         let trial = *ft_hist + k.nu_c * q.kn * vt * k.dt;
         let cap = k.mu * fnrm;
         let ft = if touch { trial.clamp(-cap, cap) } else { 0.0 };

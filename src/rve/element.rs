@@ -157,7 +157,7 @@ pub fn run_element_test(
                 Control::Stress(0.0),
             ];
             // The servo's rate limit must let it follow dilation.
-            servo.max_strain_per_step = 2.0 * rate;
+            servo.max_strain_per_step = 5.0 * rate;
             for k in 1..=n {
                 servo.step(a, &ctrl)?;
                 if k % every == 0 || k == n {
@@ -176,7 +176,7 @@ pub fn run_element_test(
                 Control::Stress(-normal_stress),
                 Control::StrainPerStep(shear_strain / n as f64),
             ];
-            servo.max_strain_per_step = 2.0 * rate;
+            servo.max_strain_per_step = 5.0 * rate;
             for k in 1..=n {
                 servo.step(a, &ctrl)?;
                 if k % every == 0 || k == n {

@@ -77,6 +77,18 @@ pub fn random_gas(scene: &RveScene) -> GmResult<(Particles, PeriodicCell)> {
             )));
         }
     }
+    // Store discs in spatial order (rows of bins, alternating direction), so that contact
+    // partners sit close in memory: the contact loop then reads mostly cached discs.
+    let mut order: Vec<usize> = (0..xy.len()).collect();
+    let key = |k: usize| {
+        let bx = ((xy[k][0] / bin) as usize).min(nb - 1);
+        let by = ((xy[k][1] / bin) as usize).min(nb - 1);
+        let bx = if by % 2 == 0 { bx } else { nb - 1 - bx };
+        (by, bx, k)
+    };
+    order.sort_by_key(|&k| key(k));
+    let xy: Vec<[f64; 2]> = order.iter().map(|&k| xy[k]).collect();
+    let radii: Vec<f64> = order.iter().map(|&k| radii[k]).collect();
     let particles = Particles::new(&xy, &radii, spec.density, spec.thickness());
     Ok((particles, PeriodicCell::rectangle(side, side)))
 }
