@@ -420,6 +420,7 @@ impl Assembly {
                 &mut c.hot[..n],
             );
             let mut vmax2 = 0.0f64;
+            let mut finite_check = 0.0f64;
             for l in 0..n {
                 let [mut fx, mut fy, mut tq] = sums[l];
                 tq *= r[l];
@@ -445,11 +446,16 @@ impl Assembly {
                     vy: vyn,
                     wr: omn * r[l],
                 };
-                // NaN-propagating maximum: a non-finite velocity poisons vmax2.
-                let v2 = vxn * vxn + vyn * vyn + 0.0 * omn;
-                vmax2 = if v2 > vmax2 || v2.is_nan() { v2 } else { vmax2 };
+                let v2 = vxn * vxn + vyn * vyn;
+                vmax2 = vmax2.max(v2);
+                // NaN and infinities propagate through a sum: checked once per chunk.
+                finite_check += v2 + omn;
             }
-            vmax2
+            if finite_check.is_finite() {
+                vmax2
+            } else {
+                f64::NAN
+            }
         };
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let fold = |a: f64, b: f64| {
