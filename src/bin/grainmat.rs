@@ -49,8 +49,8 @@ struct PackingArgs {
     /// Seed of radii and positions.
     #[arg(long)]
     seed: Option<u64>,
-    /// Target state.
-    #[arg(long, value_enum)]
+    /// Target state (preset): dense, medium or loose.
+    #[arg(long, value_enum, alias = "preset")]
     state: Option<StateArg>,
     /// Isotropic confining pressure (Pa, compression positive).
     #[arg(long)]
