@@ -14,7 +14,7 @@
 //! whatever the thread count.
 
 use super::cell::PeriodicCell;
-use super::contact::{evaluate_chunk, Kinematics, PairForce};
+use super::contact::{evaluate_chunk, pack_hot, HotDisc, Kinematics, PairForce};
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
 use super::particles::Particles;
@@ -52,10 +52,16 @@ pub struct Assembly {
     /// the pairs where it is the second disc `j`.
     adj_start: Vec<u32>,
     adj: Vec<u32>,
+    /// End index of each work chunk of the Verlet list; chunks hold about `PAIR_CHUNK` pairs
+    /// and never split the pairs of one first disc `i`.
+    chunk_ends: Vec<usize>,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft)` (N), in adjacency order.
     /// Derived from `forces`; not saved (a gather rebuilds it bitwise).
     #[serde(skip)]
     disc_sums: Vec<[f64; 3]>,
+    /// Scratch: packed copy of the disc kinematics for the contact loop.
+    #[serde(skip)]
+    hot: Vec<HotDisc>,
     h_build_inv: Mat2,
     disp_bound: f64,
     /// Affine velocity gradient of the last step (1/s).
@@ -139,7 +145,9 @@ impl Assembly {
             forces: Vec::new(),
             adj_start: Vec::new(),
             adj: Vec::new(),
+            chunk_ends: Vec::new(),
             disc_sums: Vec::new(),
+            hot: Vec::new(),
             h_build_inv: Mat2::identity(),
             disp_bound: 0.0,
             lvel: Mat2::zeros(),
@@ -260,6 +268,16 @@ impl Assembly {
             fill[j] += 1;
         }
         // Pairs were visited in index order, so each disc's list is sorted: deterministic.
+        let mut ends = Vec::new();
+        let mut last = 0;
+        for idx in 1..pairs.len() {
+            if idx - last >= PAIR_CHUNK && pairs[idx].i != pairs[idx - 1].i {
+                ends.push(idx);
+                last = idx;
+            }
+        }
+        ends.push(pairs.len());
+        self.chunk_ends = ends;
         self.pairs = pairs;
         self.adj_start = start;
         self.adj = adj;
@@ -278,12 +296,14 @@ impl Assembly {
     /// Re-evaluate contact forces at the current positions, advancing tangential history by
     /// the relative motion over `dt_hist` seconds (0: no history change).
     pub fn evaluate_forces(&mut self, dt_hist: f64) -> [f64; 4] {
+        pack_hot(&self.particles, &mut self.hot);
         self.evaluate::<true>(dt_hist)
     }
 
+    /// Evaluate forces from the packed copy `hot`, which must match the disc arrays.
     fn evaluate<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
         let k = Kinematics {
-            p: &self.particles,
+            hot: &self.hot,
             cell: &self.cell,
             lvel: &self.lvel,
             dt: dt_hist,
@@ -294,14 +314,17 @@ impl Assembly {
         let n = self.particles.len();
         self.disc_sums.clear();
         self.disc_sums.resize(n, [0.0; 3]);
+        let work = split_chunks(
+            &self.chunk_ends,
+            &self.pairs,
+            &mut self.hist,
+            &mut self.forces,
+        );
         let chunks: Vec<[f64; 4]> = if parallel {
             // Pair forces in parallel, then each disc gathers its pairs in pair order.
-            let chunks = self
-                .pairs
-                .par_chunks(PAIR_CHUNK)
-                .zip(self.hist.par_chunks_mut(PAIR_CHUNK))
-                .zip(self.forces.par_chunks_mut(PAIR_CHUNK))
-                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
+            let chunks = work
+                .into_par_iter()
+                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
             let (forces, adj_start, adj) = (&self.forces, &self.adj_start, &self.adj);
             self.disc_sums
@@ -312,11 +335,8 @@ impl Assembly {
         } else {
             // One pass: pair forces and their scatter into the disc sums.
             let disc = &mut self.disc_sums;
-            self.pairs
-                .chunks(PAIR_CHUNK)
-                .zip(self.hist.chunks_mut(PAIR_CHUNK))
-                .zip(self.forces.chunks_mut(PAIR_CHUNK))
-                .map(|((q, h), o)| evaluate_chunk::<WITH_STRESS, true>(&k, q, h, o, disc))
+            work.into_iter()
+                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, true>(&k, q, h, o, disc))
                 .collect()
         };
         let mut acc = [0.0; 4];
@@ -364,6 +384,8 @@ impl Assembly {
         self.disp_bound += vmax2.sqrt() * dt;
         if self.needs_rebuild() {
             self.rebuild()?;
+            // Wrapping moved discs by lattice vectors: refresh the packed copy.
+            pack_hot(&self.particles, &mut self.hot);
         }
         let acc = self.evaluate::<WITH_STRESS>(dt);
         self.steps += 1;
@@ -374,39 +396,66 @@ impl Assembly {
     fn integrate(&mut self, m: &Mat2, spin: f64) -> f64 {
         let dt = self.dt;
         let alpha = self.contact.damping;
+        let n = self.particles.len();
+        self.hot.resize(n, HotDisc::default());
         let sums = &self.disc_sums;
         let p = &mut self.particles;
         let (m00, m01, m10, m11) = (m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
-        let kernel = |base: usize,
-                      x: &mut [f64],
-                      y: &mut [f64],
-                      vx: &mut [f64],
-                      vy: &mut [f64],
-                      om: &mut [f64],
-                      r: &[f64],
-                      inv_m: &[f64],
-                      inv_i: &[f64]|
-         -> f64 {
+        // One chunk of discs. Every slice is cut to the same length so that the indexing
+        // below needs no bounds checks; the packed copy for the contact loop is written too.
+        let kernel = |c: DiscChunk<'_>| -> f64 {
+            let n = c.x.len();
+            let (x, y, vx, vy, om) = (
+                c.x,
+                &mut c.y[..n],
+                &mut c.vx[..n],
+                &mut c.vy[..n],
+                &mut c.om[..n],
+            );
+            let (r, inv_m, inv_i, sums, hot) = (
+                &c.r[..n],
+                &c.inv_m[..n],
+                &c.inv_i[..n],
+                &c.sums[..n],
+                &mut c.hot[..n],
+            );
             let mut vmax2 = 0.0f64;
-            for l in 0..x.len() {
-                let k = base + l;
-                let [mut fx, mut fy, mut tq] = sums[k];
+            let mut finite_check = 0.0f64;
+            for l in 0..n {
+                let [mut fx, mut fy, mut tq] = sums[l];
                 tq *= r[l];
                 let wf = om[l] - spin;
                 fx -= alpha * fx.abs() * sign(vx[l]);
                 fy -= alpha * fy.abs() * sign(vy[l]);
                 tq -= alpha * tq.abs() * sign(wf);
-                vx[l] += fx * inv_m[l] * dt;
-                vy[l] += fy * inv_m[l] * dt;
-                om[l] += tq * inv_i[l] * dt;
+                let vxn = vx[l] + fx * inv_m[l] * dt;
+                let vyn = vy[l] + fy * inv_m[l] * dt;
+                let omn = om[l] + tq * inv_i[l] * dt;
                 let (x0, y0) = (x[l], y[l]);
-                x[l] = m00 * x0 + m01 * y0 + vx[l] * dt;
-                y[l] = m10 * x0 + m11 * y0 + vy[l] * dt;
-                // NaN-propagating maximum: a non-finite velocity poisons vmax2.
-                let v2 = vx[l] * vx[l] + vy[l] * vy[l] + 0.0 * om[l];
-                vmax2 = if v2 > vmax2 || v2.is_nan() { v2 } else { vmax2 };
+                let xn = m00 * x0 + m01 * y0 + vxn * dt;
+                let yn = m10 * x0 + m11 * y0 + vyn * dt;
+                vx[l] = vxn;
+                vy[l] = vyn;
+                om[l] = omn;
+                x[l] = xn;
+                y[l] = yn;
+                hot[l] = HotDisc {
+                    x: xn,
+                    y: yn,
+                    vx: vxn,
+                    vy: vyn,
+                    wr: omn * r[l],
+                };
+                let v2 = vxn * vxn + vyn * vyn;
+                vmax2 = vmax2.max(v2);
+                // NaN and infinities propagate through a sum: checked once per chunk.
+                finite_check += v2 + omn;
             }
-            vmax2
+            if finite_check.is_finite() {
+                vmax2
+            } else {
+                f64::NAN
+            }
         };
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let fold = |a: f64, b: f64| {
@@ -425,23 +474,38 @@ impl Assembly {
                 .zip(p.r.par_chunks(DISC_CHUNK))
                 .zip(p.inv_m.par_chunks(DISC_CHUNK))
                 .zip(p.inv_i.par_chunks(DISC_CHUNK))
-                .enumerate()
-                .map(|(c, (((((((x, y), vx), vy), om), r), im), ii))| {
-                    kernel(c * DISC_CHUNK, x, y, vx, vy, om, r, im, ii)
-                })
+                .zip(sums.par_chunks(DISC_CHUNK))
+                .zip(self.hot.par_chunks_mut(DISC_CHUNK))
+                .map(
+                    |(((((((((x, y), vx), vy), om), r), inv_m), inv_i), sums), hot)| {
+                        kernel(DiscChunk {
+                            x,
+                            y,
+                            vx,
+                            vy,
+                            om,
+                            r,
+                            inv_m,
+                            inv_i,
+                            sums,
+                            hot,
+                        })
+                    },
+                )
                 .reduce(|| 0.0, fold)
         } else {
-            kernel(
-                0,
-                &mut p.x,
-                &mut p.y,
-                &mut p.vx,
-                &mut p.vy,
-                &mut p.omega,
-                &p.r,
-                &p.inv_m,
-                &p.inv_i,
-            )
+            kernel(DiscChunk {
+                x: &mut p.x,
+                y: &mut p.y,
+                vx: &mut p.vx,
+                vy: &mut p.vy,
+                om: &mut p.omega,
+                r: &p.r,
+                inv_m: &p.inv_m,
+                inv_i: &p.inv_i,
+                sums,
+                hot: &mut self.hot,
+            })
         }
     }
 
@@ -522,8 +586,47 @@ impl Assembly {
     }
 }
 
-/// Sum the pair forces of discs `base..base + sums.len()` in pair order (the order of the
-/// sorted adjacency), which is also the order of the serial scatter: bitwise the same sums.
+/// The arrays of one chunk of discs, for the integration kernel.
+struct DiscChunk<'a> {
+    x: &'a mut [f64],
+    y: &'a mut [f64],
+    vx: &'a mut [f64],
+    vy: &'a mut [f64],
+    om: &'a mut [f64],
+    r: &'a [f64],
+    inv_m: &'a [f64],
+    inv_i: &'a [f64],
+    sums: &'a [[f64; 3]],
+    hot: &'a mut [HotDisc],
+}
+
+/// Split the Verlet list and its per-pair arrays into the work chunks ending at `ends`.
+fn split_chunks<'a>(
+    ends: &[usize],
+    pairs: &'a [Pair],
+    mut hist: &'a mut [f64],
+    mut forces: &'a mut [PairForce],
+) -> Vec<(&'a [Pair], &'a mut [f64], &'a mut [PairForce])> {
+    let mut out = Vec::with_capacity(ends.len());
+    let mut start = 0;
+    let mut pairs = pairs;
+    for &end in ends {
+        let len = end - start;
+        let (q, q_rest) = pairs.split_at(len);
+        let (h, h_rest) = std::mem::take(&mut hist).split_at_mut(len);
+        let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(len);
+        out.push((q, h, f));
+        pairs = q_rest;
+        hist = h_rest;
+        forces = f_rest;
+        start = end;
+    }
+    out
+}
+
+/// Sum the pair forces of discs `base..base + sums.len()` as the serial scatter does: the
+/// pairs where the disc is second (`j`) in pair order, plus, added once at the end, the sum
+/// of the pairs where it is first (`i`) in pair order. Bitwise the same sums.
 fn gather(
     sums: &mut [[f64; 3]],
     base: usize,
@@ -533,18 +636,21 @@ fn gather(
 ) {
     for (l, s) in sums.iter_mut().enumerate() {
         let d = base + l;
-        *s = [0.0; 3];
+        let mut sj = [0.0f64; 3];
+        let mut si = [0.0f64; 3];
         for &e in &adj[adj_start[d] as usize..adj_start[d + 1] as usize] {
             let f = &forces[(e & !J_ROLE) as usize];
             if e & J_ROLE == 0 {
-                s[0] += f.fx;
-                s[1] += f.fy;
+                si[0] += f.fx;
+                si[1] += f.fy;
+                si[2] += f.ft;
             } else {
-                s[0] += -f.fx;
-                s[1] += -f.fy;
+                sj[0] += -f.fx;
+                sj[1] += -f.fy;
+                sj[2] += f.ft;
             }
-            s[2] += f.ft;
         }
+        *s = [sj[0] + si[0], sj[1] + si[1], sj[2] + si[2]];
     }
 }
 
