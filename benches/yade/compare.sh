@@ -79,7 +79,9 @@ for n in $SIZES; do
   vd="${VERLET_DIST:-$(py '0.5 * j[0]["skin"]' "$dir/packing.json")}"
 
   echo "== N=$n: calibration" >&2
-  run "$GM" bench --packing "$dir/packing.json" --steps 2000 --strain-per-step 1e-7 --threads 1 --json --quiet |
+  # (grainmat's rate over a short run is pessimistic: its first steps pay for the initial
+  # neighbour lists and cold caches, so calibrate over 10000 steps)
+  run "$GM" bench --packing "$dir/packing.json" --steps 10000 --strain-per-step 1e-7 --threads 1 --json --quiet |
     tail -n 1 >"$WORK/cal-gm-$n.json"
   dt="$(py 'repr(j[0]["dt"])' "$WORK/cal-gm-$n.json")"
   run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps 300 --warmup 30 \
