@@ -235,6 +235,9 @@ impl MaterialPoint for DemPoint {
     fn update(&mut self, dstrain: &Voigt) -> GmResult<Response> {
         self.update_kind(dstrain, self.tangent)
     }
+    fn update_with(&mut self, dstrain: &Voigt, tangent: TangentKind) -> GmResult<Response> {
+        self.update_kind(dstrain, tangent)
+    }
     fn commit(&mut self) {
         if let Some(t) = self.trial.take() {
             self.committed = t;

@@ -1,0 +1,104 @@
+//! The `dem_rve` law through the Model / MaterialPoint interface (what the C ABI wraps).
+
+use grainmat::material::{model_from_text, TangentKind};
+
+const SCENE: &str = r#"
+[law]
+kind = "dem_rve"
+[law.rve.particles]
+count = 150
+"#;
+
+#[test]
+fn point_starts_in_equilibrium_and_commit_revert_follow_the_contract() {
+    let model = model_from_text(SCENE).unwrap();
+    assert_eq!(model.law(), "dem_rve");
+    let names = model.state_names();
+    let mut p = model.init_point(0).unwrap();
+    let s0 = p.stress();
+    assert!((s0[0] + 300e3).abs() < 0.005 * 300e3 && (s0[1] + 300e3).abs() < 0.005 * 300e3);
+    // A zero increment returns the initial equilibrium state: no DEM step needed.
+    let r = p.update(&[0.0; 3]).unwrap();
+    assert_eq!(r.stress, s0);
+    assert_eq!(r.step_ratio, 1.0);
+    let st = p.state();
+    assert_eq!(st.len(), names.len());
+    let at = |n: &str| st[names.iter().position(|x| *x == n).unwrap()];
+    assert_eq!(at("dem_steps"), 0.0);
+    assert!((at("p") - 300e3).abs() < 0.005 * 300e3);
+    p.revert();
+
+    // Same increment twice from the committed state: bitwise the same.
+    let de = [1e-4, -5e-4, 2e-4];
+    let a = p.update(&de).unwrap();
+    let b = p.update(&de).unwrap();
+    assert_eq!(a, b);
+    // Compression along y stiffens σyy (more negative) and Eq. 9 is positive on the diagonal.
+    assert!(a.stress[1] < s0[1]);
+    assert!(a.tangent[0][0] > 0.0 && a.tangent[1][1] > 0.0 && a.tangent[2][2] > 0.0);
+    // Revert drops the trial; commit makes it the start of the next increment.
+    p.revert();
+    assert_eq!(p.stress(), s0);
+    p.update(&de).unwrap();
+    p.commit();
+    assert_eq!(p.stress(), a.stress);
+    let c = p.update(&[0.0; 3]).unwrap();
+    assert!((c.stress[1] - a.stress[1]).abs() < 0.05 * 300e3);
+
+    // Save/load the committed state: the continuation is bitwise identical.
+    let bytes = p.save_payload().unwrap();
+    let mut q = model.load_point(&bytes).unwrap();
+    let next = [-2e-4, -3e-4, 0.0];
+    assert_eq!(p.update(&next).unwrap(), q.update(&next).unwrap());
+}
+
+#[test]
+fn tangent_kinds_and_step_ratio() {
+    let model = model_from_text(SCENE).unwrap();
+    let mut p = model.init_point(0).unwrap();
+    let de = [0.0, -1e-3, 0.0];
+    let el = p.update_with(&de, TangentKind::Elastic).unwrap();
+    let co = p.update_with(&de, TangentKind::Consistent).unwrap();
+    let se = p.update_with(&de, TangentKind::Secant).unwrap();
+    // Same stress whatever the tangent; the relaxed (consistent) and secant tangents are softer
+    // than the affine Eq. 9 estimate along the loading direction.
+    assert_eq!(el.stress, co.stress);
+    assert_eq!(el.stress, se.stress);
+    assert!(
+        co.tangent[1][1] < el.tangent[1][1],
+        "{} vs {}",
+        co.tangent[1][1],
+        el.tangent[1][1]
+    );
+    assert!(se.tangent[1][1] <= el.tangent[1][1]);
+    // A large increment is followed but the host is asked to cut it.
+    let big = p.update(&[0.0, -0.04, 0.0]).unwrap();
+    assert!((big.step_ratio - 0.5).abs() < 1e-12, "{}", big.step_ratio);
+    // Too large or non-finite: refused, committed state untouched.
+    let s0 = model.init_point(0).unwrap().stress();
+    p.revert();
+    assert_eq!(
+        p.update(&[0.0, -0.5, 0.0]).unwrap_err().kind,
+        grainmat::ErrorKind::InvalidInput
+    );
+    assert_eq!(
+        p.update(&[f64::NAN, 0.0, 0.0]).unwrap_err().kind,
+        grainmat::ErrorKind::InvalidInput
+    );
+    assert_eq!(p.stress(), s0);
+}
+
+#[test]
+fn seeded_points_get_their_own_packing() {
+    let scene = SCENE.replace(
+        "kind = \"dem_rve\"",
+        "kind = \"dem_rve\"\npoints = \"seeded\"",
+    );
+    let model = model_from_text(&scene).unwrap();
+    let a = model.init_point(3).unwrap();
+    let b = model.init_point(4).unwrap();
+    let a2 = model.init_point(3).unwrap();
+    assert_ne!(a.particles(), b.particles());
+    assert_eq!(a.particles(), a2.particles());
+    assert!(!a.contacts().is_empty());
+}
