@@ -126,9 +126,12 @@ enum Command {
         /// Timed DEM steps.
         #[arg(long, default_value_t = 20000)]
         steps: u64,
-        /// Axial strain per DEM step.
-        #[arg(long, default_value_t = 1e-5)]
-        strain_per_step: f64,
+        /// Axial strain per DEM step; default: `--total-strain` spread over warm-up + timed steps.
+        #[arg(long)]
+        strain_per_step: Option<f64>,
+        /// Total axial strain of warm-up + timed steps (lateral strain fixed).
+        #[arg(long, default_value_t = 0.005)]
+        total_strain: f64,
         /// Also time this many RVE updates (strain increment 1e-3 → relaxed stress + Eq. 9 tangent).
         #[arg(long, default_value_t = 0)]
         rve_updates: u64,
@@ -184,6 +187,7 @@ fn main() {
             threads,
             steps,
             strain_per_step,
+            total_strain,
             rve_updates,
             common,
         } => cmd_bench(
@@ -191,7 +195,7 @@ fn main() {
             packing.as_deref(),
             threads,
             steps,
-            strain_per_step,
+            strain_per_step.unwrap_or(total_strain / (steps as f64 + (steps / 10).max(1) as f64)),
             rve_updates,
             &common,
         ),
