@@ -102,14 +102,18 @@ for n in $SIZES; do
     --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" \
     --profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt" \
     2>"$WORK/yade-$n.log" | tail -n 1 >"$WORK/yade-$n.json"
+  # grainmat's rebuild counter covers the assembly's whole life; the packing's share is
+  # subtracted in the table (pack_rebuilds)
+  pack_rebuilds="$(py 'j[0]["rebuilds"]' "$dir/packing.json")"
   python3 -c '
 import json, sys
 g = json.load(open(sys.argv[2])); g["process_time"] = json.load(open(sys.argv[5])); g["load1"] = float(sys.argv[6])
+g["pack_rebuilds"] = int(sys.argv[8])
 y = json.load(open(sys.argv[3])); y["load1"] = float(sys.argv[7])
 p = json.loads(open(sys.argv[4]).read().strip().splitlines()[-1]) if sys.argv[4] else {}
 print(json.dumps({"n": int(sys.argv[1]), "pack": p, "grainmat": g, "yade": y}))' \
     "$n" "$WORK/gm-$n.json" "$WORK/yade-$n.json" "$( [[ -f $dir.pack.json ]] && echo "$dir.pack.json" )" \
-    "$WORK/gm-$n.time.json" "$load_gm" "$load_y" >>"$runs"
+    "$WORK/gm-$n.time.json" "$load_gm" "$load_y" "$pack_rebuilds" >>"$runs"
 done
 end_load="$(cut -d' ' -f1-3 /proc/loadavg)"
 

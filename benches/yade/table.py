@@ -79,14 +79,16 @@ def main():
     w("")
     w("Run details:")
     w("")
-    w("| discs | dt (s) | warm-up + timed steps | axial strain/step | p of the packing (kPa), grainmat / YADE after its 1st step | grainmat Verlet rebuilds | YADE collider runs (timed part) | YADE verletDist (m) | grainmat wall (s) | YADE wall (s) |")
+    w("| discs | dt (s) | warm-up + timed steps | axial strain/step | p of the packing (kPa), grainmat / YADE after its 1st step | grainmat Verlet rebuilds (warm-up + timed) | YADE collider runs (timed part; all) | YADE verletDist (m) | grainmat wall (s) | YADE wall (s) |")
     w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in runs:
         g, y, p = r["grainmat"], r["yade"], r.get("pack") or {}
+        rebuilds = g["rebuilds"] - g["pack_rebuilds"] if "pack_rebuilds" in g and "rebuilds" in g else "–"
         w(
             f"| {r['n']} | {sig(y['dt'], 4)} | {y['warmup_steps']} + {y['steps']} | {sig(y['strain_per_step'])} | "
-            f"{sig(kpa(p.get('p')), 5)} / {sig(kpa(y['stress_first_step']['p']), 5)} | {g.get('rebuilds', '–')} | "
-            f"{y['collider_runs']} | {sig(y['verlet_dist_m'])} | {sig(g.get('wall_s'))} | {sig(y['wall_s'])} |"
+            f"{sig(kpa(p.get('p')), 5)} / {sig(kpa(y['stress_first_step']['p']), 5)} | {rebuilds} | "
+            f"{y['collider_runs']}; {y.get('collider_runs_total', '–')} | {sig(y['verlet_dist_m'])} | "
+            f"{sig(g.get('wall_s'))} | {sig(y['wall_s'])} |"
         )
     w("")
     print("\n".join(out))

@@ -220,6 +220,7 @@ def main():
     wall = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
     collider_runs = collider.numAction - coll_before
+    collider_runs_total = collider.numAction  # initial sort + warm-up + timed part
     stress_end = stress_2d(lz, t)
     contacts = O.interactions.countReal()
     total_steps = O.iter
@@ -266,6 +267,7 @@ def main():
         "os_threads": os_threads,
         "verlet_dist_m": verlet,
         "collider_runs": collider_runs,
+        "collider_runs_total": collider_runs_total,
         "kn_rel_err": kn_err,
         "ks_rel_err": ks_err,
         "cell_h": [h[0, 0], h[0, 1], h[1, 0], h[1, 1]],
