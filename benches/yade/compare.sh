@@ -18,7 +18,7 @@
 # then writes the markdown table to benches/yade/results.md and prints it.
 #
 # Environment knobs: SIZES, SEED (1), STATE (dense), MIN_WALL_S (10), TOTAL_STRAIN (0.005),
-# PROFILE_STEPS (2000), WORK (target/yade-bench: packings, raw JSON, logs, profiles),
+# PROFILE_STEPS (2000), RESULTS (benches/yade/results.md), WORK (target/yade-bench: packings, raw JSON, logs, profiles),
 # YADE (yade), VERLET_DIST (YADE verletDist in m; default half grainmat's skin),
 # GRAINMAT (a grainmat binary to use instead of building target/release/grainmat),
 # NICE (niceness of the timed runs, default -10 when run as root so that other jobs on a shared
@@ -41,7 +41,7 @@ if [[ -z "${NICE:-}" ]]; then
   if [[ "$(id -u)" == 0 ]]; then NICE=-10; else NICE=0; fi
 fi
 GM="${GRAINMAT:-$root/target/release/grainmat}"
-RESULTS="$here/results.md"
+RESULTS="${RESULTS:-$here/results.md}"
 
 command -v "$YADE" >/dev/null || { echo "compare.sh: '$YADE' not found (apt-get install yade)" >&2; exit 1; }
 command -v python3 >/dev/null || { echo "compare.sh: python3 not found" >&2; exit 1; }
