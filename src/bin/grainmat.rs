@@ -581,6 +581,7 @@ fn cmd_bench(
             a.step(&h)?;
         }
         let contacts_before = a.contact_count();
+        let rebuilds_before = a.rebuilds;
         let pb = bar(common.quiet, steps, "bench");
         let t = Instant::now();
         for k in 0..steps {
@@ -604,6 +605,7 @@ fn cmd_bench(
             "contacts_at_start": contacts_before,
             "verlet_pairs": a.pair_count(),
             "rebuilds": a.rebuilds,
+            "rebuilds_run": a.rebuilds - rebuilds_before,
             "dt": a.dt,
             "strain_per_step": strain_per_step,
             "p_end": homogenize(&a).p,
