@@ -1,0 +1,198 @@
+//! Objective post-processing definitions (documented in docs/biaxial-host.md).
+//!
+//! * Localization onset: the first increment of the first run of `localization_persist`
+//!   consecutive increments in which the coefficient of variation (population std / mean) of the
+//!   incremental deviatoric strain Δεq over all Gauss points exceeds `localization_cov`. The
+//!   onset axial strain is the sample's axial strain at the end of that increment.
+//! * Band angle: `f` = εq of the strain accumulated since the onset (`ε - ε_onset`, or the total
+//!   strain without an onset), averaged per cell; cells with `f >= band_fraction · max f` enter an
+//!   `f`-weighted principal-axis fit of their centres; the angle of the major axis with the
+//!   horizontal (0–90°) is the band angle. Reported only when the fit is elongated (eigenvalue
+//!   ratio > 4) and an onset was found.
+
+use crate::output::deviatoric_strain;
+use crate::solver::Fem;
+use serde::{Deserialize, Serialize};
+
+/// Onset detector state (checkpointed).
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub struct Tracker {
+    streak: usize,
+    candidate_strain: Vec<[f64; 3]>,
+    candidate_axial: f64,
+    candidate_increment: usize,
+    pub onset_axial: Option<f64>,
+    pub onset_increment: Option<usize>,
+    pub onset_strain: Vec<[f64; 3]>,
+}
+
+/// Coefficient of variation of the incremental εq over the Gauss points.
+pub fn cov_deq(dstrain: &[[f64; 3]]) -> f64 {
+    let v: Vec<f64> = dstrain.iter().map(deviatoric_strain).collect();
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    if !(mean > 0.0) {
+        return 0.0;
+    }
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+    var.sqrt() / mean
+}
+
+impl Tracker {
+    /// Feed one converged increment; returns true when the onset has just been confirmed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn feed(
+        &mut self,
+        cov: f64,
+        strain_before: &[[f64; 3]],
+        axial_after: f64,
+        increment: usize,
+        threshold: f64,
+        persist: usize,
+    ) -> bool {
+        if self.onset_axial.is_some() {
+            return false;
+        }
+        if cov > threshold {
+            if self.streak == 0 {
+                self.candidate_strain = strain_before.to_vec();
+                self.candidate_axial = axial_after;
+                self.candidate_increment = increment;
+            }
+            self.streak += 1;
+            if self.streak >= persist.max(1) {
+                self.onset_axial = Some(self.candidate_axial);
+                self.onset_increment = Some(self.candidate_increment);
+                self.onset_strain = std::mem::take(&mut self.candidate_strain);
+                return true;
+            }
+        } else {
+            self.streak = 0;
+        }
+        false
+    }
+
+    /// εq of the strain accumulated since the onset (total strain without onset) per GP.
+    pub fn band_field(&self, strain: &[[f64; 3]]) -> Vec<f64> {
+        strain
+            .iter()
+            .enumerate()
+            .map(|(k, e)| {
+                let e0 = self.onset_strain.get(k).copied().unwrap_or([0.0; 3]);
+                deviatoric_strain(&[e[0] - e0[0], e[1] - e0[1], e[2] - e0[2]])
+            })
+            .collect()
+    }
+}
+
+/// Result of the band fit.
+#[derive(Clone, Debug)]
+pub struct Band {
+    /// Angle of the band with the horizontal (deg, 0–90), None when not elongated.
+    pub angle_deg: Option<f64>,
+    /// Signed inclination of the major axis from +x (deg, in (-90, 90]).
+    pub signed_angle_deg: f64,
+    pub elongation: f64,
+    /// Cells in the band.
+    pub cells: Vec<bool>,
+}
+
+/// Weighted principal-axis fit of the high-`f` cells (`f` per GP, averaged per cell).
+pub fn fit_band(fem: &Fem, f_gp: &[f64], fraction: f64) -> Band {
+    let ne = fem.mesh.elems.len();
+    let cell: Vec<f64> = (0..ne)
+        .map(|e| 0.25 * (0..4).map(|g| f_gp[4 * e + g]).sum::<f64>())
+        .collect();
+    let fmax = cell.iter().cloned().fold(0.0, f64::max);
+    let cells: Vec<bool> = cell
+        .iter()
+        .map(|&v| fmax > 0.0 && v >= fraction * fmax)
+        .collect();
+    let (mut w, mut mx, mut my) = (0.0, 0.0, 0.0);
+    for e in 0..ne {
+        if cells[e] {
+            let c = fem.mesh.centre(e);
+            w += cell[e];
+            mx += cell[e] * c[0];
+            my += cell[e] * c[1];
+        }
+    }
+    let mut out = Band {
+        angle_deg: None,
+        signed_angle_deg: f64::NAN,
+        elongation: 0.0,
+        cells,
+    };
+    if !(w > 0.0) || out.cells.iter().filter(|b| **b).count() < 3 {
+        return out;
+    }
+    mx /= w;
+    my /= w;
+    let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
+    for e in 0..ne {
+        if out.cells[e] {
+            let c = fem.mesh.centre(e);
+            let (dx, dy) = (c[0] - mx, c[1] - my);
+            sxx += cell[e] * dx * dx;
+            syy += cell[e] * dy * dy;
+            sxy += cell[e] * dx * dy;
+        }
+    }
+    let tr = sxx + syy;
+    let disc = ((sxx - syy).powi(2) / 4.0 + sxy * sxy).sqrt();
+    let (l1, l2) = (0.5 * tr + disc, 0.5 * tr - disc);
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let deg = theta.to_degrees();
+    out.signed_angle_deg = deg;
+    out.elongation = if l2 > 0.0 { l1 / l2 } else { f64::INFINITY };
+    if out.elongation > 4.0 {
+        out.angle_deg = Some(deg.abs().min(180.0 - deg.abs()));
+    }
+    out
+}
+
+/// Statistics of one RVE's contact network.
+#[derive(Clone, Debug, Serialize)]
+pub struct NetworkStats {
+    pub contacts: usize,
+    pub mean_fn: f64,
+    pub max_fn: f64,
+    /// Angle (deg) between the vertical (compression) axis and the major axis of the
+    /// fn-weighted fabric of the branch vectors.
+    pub strong_direction_from_vertical_deg: f64,
+    /// Anisotropy of that force-weighted fabric, (λ1 - λ2) / (λ1 + λ2).
+    pub force_anisotropy: f64,
+}
+
+pub fn network_stats(c: &[[f64; 5]]) -> NetworkStats {
+    let (mut sxx, mut syy, mut sxy, mut tot, mut mx) = (0.0, 0.0, 0.0, 0.0, 0.0f64);
+    for k in c {
+        let (dx, dy) = (k[2] - k[0], k[3] - k[1]);
+        let l = (dx * dx + dy * dy).sqrt().max(f64::MIN_POSITIVE);
+        let (nx, ny) = (dx / l, dy / l);
+        let f = k[4].max(0.0);
+        sxx += f * nx * nx;
+        syy += f * ny * ny;
+        sxy += f * nx * ny;
+        tot += f;
+        mx = mx.max(k[4]);
+    }
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let from_vertical = 90.0 - theta.to_degrees().abs();
+    let disc = ((sxx - syy).powi(2) / 4.0 + sxy * sxy).sqrt();
+    NetworkStats {
+        contacts: c.len(),
+        mean_fn: if c.is_empty() {
+            0.0
+        } else {
+            tot / c.len() as f64
+        },
+        max_fn: mx,
+        strong_direction_from_vertical_deg: from_vertical,
+        force_anisotropy: if tot > 0.0 {
+            2.0 * disc / (sxx + syy)
+        } else {
+            0.0
+        },
+    }
+}

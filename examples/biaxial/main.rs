@@ -1,0 +1,135 @@
+//! The paper's multiscale biaxial compression test (Guo & Zhao 2013), computed by a small
+//! plane-strain Q1 FEM host that uses grainmat **only through its C ABI**, loaded at run time with
+//! `dlopen`/`dlsym` (see `ffi.rs`). Usage and definitions: docs/biaxial-host.md.
+//!
+//! ```text
+//! cargo build --release --lib
+//! cargo run --release --example biaxial -- [SCENE.toml] [--preset NAME] [--out DIR] [--lib PATH] [--json] [--quiet] [--resume]
+//! ```
+
+mod analysis;
+mod backend;
+mod checkpoint;
+mod ffi;
+mod figures;
+mod linalg;
+mod mesh;
+mod output;
+mod plot;
+mod q1;
+mod run;
+mod scene;
+mod solver;
+
+use clap::Parser;
+use std::path::PathBuf;
+
+/// Default preset when neither a scene file nor --preset is given.
+const DEFAULT_PRESET: &str = "paper-2013";
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "biaxial",
+    about = "Multiscale FEM×DEM biaxial test through the grainmat C ABI"
+)]
+struct Cli {
+    /// Scene TOML file (default: the preset).
+    scene: Option<PathBuf>,
+    /// Built-in preset: paper-2013, quick, elastic, drucker-prager.
+    #[arg(long)]
+    preset: Option<String>,
+    /// Output folder (default: out/biaxial-<preset or scene name>).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Path of libgrainmat.so (default: $GRAINMAT_LIB, else target/release/libgrainmat.so).
+    #[arg(long)]
+    lib: Option<PathBuf>,
+    /// Print summary.json as the last line of standard output.
+    #[arg(long)]
+    json: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+    /// Continue from <out>/checkpoint.bin.
+    #[arg(long)]
+    resume: bool,
+    /// Stop after this many increments in total, as if interrupted (for testing --resume).
+    #[arg(long, hide = true)]
+    stop_after: Option<usize>,
+    /// Print the Newton residuals of every iteration to standard error.
+    #[arg(long)]
+    verbose: bool,
+    /// Print the text of a preset and exit.
+    #[arg(long)]
+    print_preset: Option<String>,
+}
+
+fn main() {
+    let cli = Cli::parse();
+    if let Some(p) = &cli.print_preset {
+        match scene::preset(p) {
+            Ok(t) => {
+                print!("{t}");
+                return;
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                std::process::exit(2);
+            }
+        }
+    }
+    let (text, name) = match (&cli.scene, &cli.preset) {
+        (Some(_), Some(_)) => {
+            eprintln!("error: give either a scene file or --preset, not both");
+            std::process::exit(2);
+        }
+        (Some(path), None) => match std::fs::read_to_string(path) {
+            Ok(t) => (
+                t,
+                path.file_stem()
+                    .map(|s| s.to_string_lossy().into_owned())
+                    .unwrap_or_default(),
+            ),
+            Err(e) => {
+                eprintln!("error: {}: {e}", path.display());
+                std::process::exit(2);
+            }
+        },
+        (None, p) => {
+            let name = p.clone().unwrap_or_else(|| DEFAULT_PRESET.to_string());
+            match scene::preset(&name) {
+                Ok(t) => (t.to_string(), name),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    std::process::exit(2);
+                }
+            }
+        }
+    };
+    let opts = run::Options {
+        out: cli
+            .out
+            .clone()
+            .unwrap_or_else(|| PathBuf::from(format!("out/biaxial-{name}"))),
+        lib: cli.lib.clone(),
+        quiet: cli.quiet,
+        resume: cli.resume,
+        stop_after: cli.stop_after,
+        verbose: cli.verbose,
+    };
+    match run::run(&text, &opts) {
+        Ok(r) => {
+            if !cli.quiet {
+                eprintln!("{}", serde_json::to_string_pretty(&r.summary).unwrap());
+                eprintln!("outputs in {}", opts.out.display());
+            }
+            if cli.json {
+                println!("{}", serde_json::to_string(&r.summary).unwrap());
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            std::process::exit(1);
+        }
+    }
+}

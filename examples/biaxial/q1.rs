@@ -1,0 +1,124 @@
+//! The bilinear quadrilateral (Q1) in plane strain with 2×2 Gauss integration.
+//!
+//! Strain is small and in Voigt form (xx, yy, xy) with engineering shear `γxy = ∂ux/∂y + ∂uy/∂x`;
+//! element dofs are ordered `[ux0, uy0, ux1, uy1, …]`. Thickness is 1 m: forces are N per m.
+
+/// Natural coordinates of the element nodes (counter-clockwise from (-1, -1)).
+pub const NODE_XI: [[f64; 2]; 4] = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]];
+
+/// Natural coordinates of the 2×2 Gauss points (same order as the nodes), all weights 1.
+pub fn gauss_points() -> [[f64; 2]; 4] {
+    let g = 1.0 / 3f64.sqrt();
+    [[-g, -g], [g, -g], [g, g], [-g, g]]
+}
+
+/// Shape functions at (ξ, η).
+pub fn shape(xi: f64, eta: f64) -> [f64; 4] {
+    let mut n = [0.0; 4];
+    for a in 0..4 {
+        n[a] = 0.25 * (1.0 + xi * NODE_XI[a][0]) * (1.0 + eta * NODE_XI[a][1]);
+    }
+    n
+}
+
+/// Strain-displacement data at one Gauss point.
+#[derive(Clone, Copy, Debug)]
+pub struct GaussData {
+    /// `dN_a/dx`, `dN_a/dy`.
+    pub dn: [[f64; 2]; 4],
+    /// `det J · w` (m², thickness 1).
+    pub wdet: f64,
+    /// Physical position (m).
+    pub x: [f64; 2],
+}
+
+/// Gauss data of an element with node coordinates `xy`. Errors on a non-positive Jacobian.
+pub fn element_gauss(xy: &[[f64; 2]; 4]) -> Result<[GaussData; 4], String> {
+    let mut out = [GaussData {
+        dn: [[0.0; 2]; 4],
+        wdet: 0.0,
+        x: [0.0; 2],
+    }; 4];
+    for (g, p) in gauss_points().iter().enumerate() {
+        let (xi, eta) = (p[0], p[1]);
+        let mut dnat = [[0.0; 2]; 4];
+        for a in 0..4 {
+            dnat[a][0] = 0.25 * NODE_XI[a][0] * (1.0 + eta * NODE_XI[a][1]);
+            dnat[a][1] = 0.25 * NODE_XI[a][1] * (1.0 + xi * NODE_XI[a][0]);
+        }
+        // J[i][k] = ∂x_i/∂ξ_k
+        let mut j = [[0.0; 2]; 2];
+        for a in 0..4 {
+            for i in 0..2 {
+                for k in 0..2 {
+                    j[i][k] += xy[a][i] * dnat[a][k];
+                }
+            }
+        }
+        let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
+        if !(det > 0.0) {
+            return Err(format!("element with non-positive Jacobian {det:e}"));
+        }
+        let inv = [
+            [j[1][1] / det, -j[0][1] / det],
+            [-j[1][0] / det, j[0][0] / det],
+        ];
+        let n = shape(xi, eta);
+        for a in 0..4 {
+            // dN/dx_i = dN/dξ_k ∂ξ_k/∂x_i
+            out[g].dn[a][0] = dnat[a][0] * inv[0][0] + dnat[a][1] * inv[1][0];
+            out[g].dn[a][1] = dnat[a][0] * inv[0][1] + dnat[a][1] * inv[1][1];
+            out[g].x[0] += n[a] * xy[a][0];
+            out[g].x[1] += n[a] * xy[a][1];
+        }
+        out[g].wdet = det;
+    }
+    Ok(out)
+}
+
+/// Strain (Voigt, engineering shear) from element nodal displacements `ue` (8 values).
+pub fn strain(gd: &GaussData, ue: &[f64; 8]) -> [f64; 3] {
+    let mut e = [0.0; 3];
+    for a in 0..4 {
+        let (ux, uy) = (ue[2 * a], ue[2 * a + 1]);
+        e[0] += gd.dn[a][0] * ux;
+        e[1] += gd.dn[a][1] * uy;
+        e[2] += gd.dn[a][1] * ux + gd.dn[a][0] * uy;
+    }
+    e
+}
+
+/// Adds `Bᵀ σ w detJ` to the element internal force `fe`.
+pub fn add_internal_force(gd: &GaussData, s: &[f64; 3], fe: &mut [f64; 8]) {
+    for a in 0..4 {
+        let (bx, by) = (gd.dn[a][0], gd.dn[a][1]);
+        fe[2 * a] += gd.wdet * (bx * s[0] + by * s[2]);
+        fe[2 * a + 1] += gd.wdet * (by * s[1] + bx * s[2]);
+    }
+}
+
+/// Adds `Bᵀ D B w detJ` to the element stiffness `ke` (row-major 8×8); `d` row-major 3×3,
+/// not necessarily symmetric.
+pub fn add_stiffness(gd: &GaussData, d: &[f64; 9], ke: &mut [[f64; 8]; 8]) {
+    // B columns: for dof (a, x): [bx, 0, by]; (a, y): [0, by, bx]
+    let mut b = [[0.0; 8]; 3];
+    for a in 0..4 {
+        let (bx, by) = (gd.dn[a][0], gd.dn[a][1]);
+        b[0][2 * a] = bx;
+        b[2][2 * a] = by;
+        b[1][2 * a + 1] = by;
+        b[2][2 * a + 1] = bx;
+    }
+    // DB (3×8)
+    let mut db = [[0.0; 8]; 3];
+    for i in 0..3 {
+        for c in 0..8 {
+            db[i][c] = d[3 * i] * b[0][c] + d[3 * i + 1] * b[1][c] + d[3 * i + 2] * b[2][c];
+        }
+    }
+    for r in 0..8 {
+        for c in 0..8 {
+            ke[r][c] += gd.wdet * (b[0][r] * db[0][c] + b[1][r] * db[1][c] + b[2][r] * db[2][c]);
+        }
+    }
+}

@@ -1,0 +1,430 @@
+//! One biaxial run: scene → FEM + material backend → increments → outputs.
+
+use crate::analysis::{self, Tracker};
+use crate::backend::MaterialBackend;
+use crate::checkpoint::{self, Checkpoint};
+use crate::figures;
+use crate::output::{self, deviatoric_strain, CellFields, Row};
+use crate::scene::Scene;
+use crate::solver::{Fem, HostState, IncrementResult, Solver};
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Command-line options that are not part of the scene.
+#[derive(Clone, Debug, Default)]
+pub struct Options {
+    pub out: PathBuf,
+    pub lib: Option<PathBuf>,
+    pub quiet: bool,
+    pub resume: bool,
+    /// Stop (as if killed) after this many converged increments in total (testing resume).
+    pub stop_after: Option<usize>,
+    pub verbose: bool,
+}
+
+/// What a run returns (also written to `summary.json`).
+pub struct RunResult {
+    pub summary: serde_json::Value,
+    pub rows: Vec<Row>,
+    pub state: HostState,
+    /// Converged increments' residual histories (for tests).
+    pub residual_histories: Vec<Vec<f64>>,
+    pub states: Vec<Vec<f64>>,
+    pub state_names: Vec<String>,
+}
+
+fn find_name(names: &[String], aliases: &[&str]) -> Option<usize> {
+    names
+        .iter()
+        .position(|n| aliases.iter().any(|a| n.eq_ignore_ascii_case(a)))
+}
+
+/// Load the plugin named by `lib` (see [`crate::ffi::resolve_library`]) and build `n` points.
+pub fn open_plugin(
+    scene: &Scene,
+    lib: Option<&Path>,
+    n: usize,
+) -> Result<Box<dyn MaterialBackend>, String> {
+    let path = crate::ffi::resolve_library(lib);
+    let l = crate::ffi::Library::open(&path)?;
+    let p = crate::ffi::Plugin::new(l, &scene.material_text(), n).map_err(|e| e.to_string())?;
+    Ok(Box::new(p))
+}
+
+/// Run the scene with the grainmat plugin.
+pub fn run(scene_text: &str, opts: &Options) -> Result<RunResult, String> {
+    let scene = Scene::from_toml(scene_text)?;
+    let n = 4 * scene.mesh.nx * scene.mesh.ny;
+    let backend = open_plugin(&scene, opts.lib.as_deref(), n)?;
+    run_with(scene_text, &scene, opts, backend)
+}
+
+struct Ctx<'a> {
+    fem: &'a Fem,
+    scene: &'a Scene,
+    out: &'a Path,
+    names: Vec<String>,
+    fa: Option<usize>,
+}
+
+impl Ctx<'_> {
+    fn row(&self, s: &Solver, inc: Option<&IncrementResult>, reactions: &[f64], wall: f64) -> Row {
+        let fem = self.fem;
+        let top: f64 = fem.top_y.iter().map(|&d| reactions[d]).sum();
+        let bot: f64 = fem.bottom_y.iter().map(|&d| reactions[d]).sum();
+        let force = -top;
+        let sa = force / fem.mesh.width;
+        let st = &s.state;
+        Row {
+            increment: st.increments,
+            axial_strain: st.axial_strain,
+            deviatoric_stress: 0.5 * (sa - fem.confining),
+            mean_stress: 0.5 * (sa + fem.confining),
+            volumetric_strain: fem.gp_average(|k| -(st.strain[k][0] + st.strain[k][1])),
+            platen_force: force,
+            bottom_force: bot,
+            mean_gp_axial_stress: -fem.gp_average(|k| st.stress[k][1]),
+            mean_gp_lateral_stress: -fem.gp_average(|k| st.stress[k][0]),
+            iterations: inc.map_or(0, |r| r.iterations),
+            cutbacks: inc.map_or(0, |r| r.cutbacks),
+            dem_steps: inc.map_or(0.0, |r| r.dem_steps),
+            residual: inc
+                .and_then(|r| r.residuals.last().copied())
+                .unwrap_or_else(|| s.committed_residual()),
+            cov_deq: inc.map_or(0.0, |r| analysis::cov_deq(&r.dstrain)),
+            wall_s: wall,
+            material_s: inc.map_or(0.0, |r| r.material_s),
+            residual_history: inc.map_or(String::new(), |r| {
+                r.residuals
+                    .iter()
+                    .map(|x| format!("{x:.3e}"))
+                    .collect::<Vec<_>>()
+                    .join(";")
+            }),
+        }
+    }
+
+    fn save_vtu(&self, s: &Solver, pvd: &mut Vec<(f64, String)>) -> Result<(), String> {
+        if !self.scene.output.vtu {
+            return Ok(());
+        }
+        let states = s.mat.states().map_err(|e| e.to_string())?;
+        let name = format!("biaxial_{:05}.vtu", s.state.increments);
+        output::write_vtu(
+            &self.out.join(&name),
+            &CellFields {
+                fem: self.fem,
+                u: &s.state.u,
+                strain: &s.state.strain,
+                stress: &s.state.stress,
+                state_names: &self.names,
+                states: &states,
+            },
+        )
+        .map_err(|e| e.to_string())?;
+        pvd.retain(|(_, f)| *f != name);
+        pvd.push((s.state.axial_strain, name));
+        output::write_pvd(&self.out.join("biaxial.pvd"), pvd).map_err(|e| e.to_string())
+    }
+
+    fn contours(&self, s: &Solver, tag: &str, marks: &[figures::Mark]) -> Result<(), String> {
+        let eq: Vec<f64> = s.state.strain.iter().map(deviatoric_strain).collect();
+        let pct = 100.0 * s.state.axial_strain;
+        figures::contour(
+            &self.out.join(format!("eps_q_{tag}.png")),
+            self.fem,
+            &s.state.u,
+            &eq,
+            &format!("deviatoric strain, ea = {pct:.2}%"),
+            "eps_q",
+            marks,
+        )?;
+        if let Some(k) = self.fa {
+            let st = s.mat.states().map_err(|e| e.to_string())?;
+            let fa: Vec<f64> = st.iter().map(|v| v[k]).collect();
+            figures::contour(
+                &self.out.join(format!("fa_{tag}.png")),
+                self.fem,
+                &s.state.u,
+                &fa,
+                &format!("fabric anisotropy Fa, ea = {pct:.2}%"),
+                "Fa",
+                marks,
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Run the scene with a given material backend.
+pub fn run_with(
+    scene_text: &str,
+    scene: &Scene,
+    opts: &Options,
+    backend: Box<dyn MaterialBackend>,
+) -> Result<RunResult, String> {
+    let t_start = Instant::now();
+    let out = opts.out.as_path();
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let library = backend.describe();
+    let fem = Fem::new(scene)?;
+    let mut solver = Solver::new(&fem, scene, backend)?;
+    solver.verbose = opts.verbose;
+    let names = solver.mat.state_names();
+    let ctx = Ctx {
+        fem: &fem,
+        scene,
+        out,
+        fa: find_name(&names, &["fa", "fabric_anisotropy", "f_a"]),
+        names: names.clone(),
+    };
+    let ckpt_path = out.join("checkpoint.bin");
+    let mut rows: Vec<Row>;
+    let mut tracker: Tracker;
+    let mut pvd: Vec<(f64, String)>;
+    let mut wall0 = 0.0;
+    let mut histories: Vec<Vec<f64>> = Vec::new();
+    let resumed = opts.resume;
+    if opts.resume {
+        let c = checkpoint::read(&ckpt_path)?;
+        if c.scene_text != scene_text {
+            return Err(format!(
+                "{} was written for a different scene; refusing to resume",
+                ckpt_path.display()
+            ));
+        }
+        solver.mat.load(&c.points).map_err(|e| e.to_string())?;
+        solver.state = c.host;
+        solver.material_time = c.material_s;
+        rows = c.rows;
+        tracker = c.tracker;
+        pvd = c.pvd;
+        wall0 = c.wall_s;
+    } else {
+        let reac = solver.committed_reactions();
+        rows = vec![ctx.row(&solver, None, &reac, 0.0)];
+        tracker = Tracker::default();
+        pvd = Vec::new();
+        output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
+        ctx.save_vtu(&solver, &mut pvd)?;
+    }
+    let target = scene.loading.axial_strain;
+    let pb = if opts.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let pb = indicatif::ProgressBar::new(1000);
+        pb.set_style(
+            indicatif::ProgressStyle::with_template("{bar:36} {percent:>3}% of target strain | {msg} | {elapsed_precise} elapsed, ETA {eta_precise}")
+                .unwrap(),
+        );
+        pb
+    };
+    let mut failure: Option<String> = None;
+    let mut stopped = false;
+    let save_every = scene.output.save_every;
+    while solver.state.axial_strain < target * (1.0 - 1e-12) {
+        if let Some(n) = opts.stop_after {
+            if solver.state.increments >= n {
+                stopped = true;
+                break;
+            }
+        }
+        let before = solver.state.strain.clone();
+        let t0 = Instant::now();
+        let res = match solver.step(target) {
+            Ok(r) => r,
+            Err(e) => {
+                failure = Some(e);
+                break;
+            }
+        };
+        let row = ctx.row(
+            &solver,
+            Some(&res),
+            &res.reactions,
+            t0.elapsed().as_secs_f64(),
+        );
+        histories.push(res.residuals.clone());
+        let confirmed = tracker.feed(
+            row.cov_deq,
+            &before,
+            solver.state.axial_strain,
+            solver.state.increments,
+            scene.analysis.localization_cov,
+            scene.analysis.localization_persist,
+        );
+        rows.push(row);
+        pb.set_position((1000.0 * solver.state.axial_strain / target) as u64);
+        pb.set_message(format!(
+            "ea {:.3}% inc {} it {} cut {} |r| {:.1e}",
+            100.0 * solver.state.axial_strain,
+            solver.state.increments,
+            res.iterations,
+            solver.state.cutbacks,
+            res.residuals.last().copied().unwrap_or(0.0)
+        ));
+        if confirmed && scene.output.pictures {
+            ctx.contours(&solver, "onset", &[])?;
+        }
+        output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
+        let done = solver.state.axial_strain >= target * (1.0 - 1e-12);
+        let stop_next = opts
+            .stop_after
+            .is_some_and(|n| solver.state.increments >= n);
+        if solver.state.increments % save_every == 0 || done || stop_next {
+            ctx.save_vtu(&solver, &mut pvd)?;
+            if scene.output.checkpoint {
+                let points = solver.mat.save().map_err(|e| e.to_string())?;
+                checkpoint::write(
+                    &ckpt_path,
+                    &Checkpoint {
+                        scene_text: scene_text.to_string(),
+                        host: solver.state.clone(),
+                        rows: rows.clone(),
+                        tracker: tracker.clone(),
+                        pvd: pvd.clone(),
+                        points,
+                        wall_s: wall0 + t_start.elapsed().as_secs_f64(),
+                        material_s: solver.material_time,
+                    },
+                )?;
+            }
+        }
+    }
+    pb.finish_and_clear();
+
+    // ---- analysis and pictures
+    let st = &solver.state;
+    let states = solver.mat.states().map_err(|e| e.to_string())?;
+    let band_field = tracker.band_field(&st.strain);
+    let band = analysis::fit_band(&fem, &band_field, scene.analysis.band_fraction);
+    let (mut peak_q, mut peak_e) = (f64::MIN, 0.0);
+    for r in &rows {
+        if r.deviatoric_stress > peak_q {
+            peak_q = r.deviatoric_stress;
+            peak_e = r.axial_strain;
+        }
+    }
+    let inside = (0..band_field.len())
+        .max_by(|&a, &b| band_field[a].total_cmp(&band_field[b]))
+        .unwrap_or(0);
+    let outside = (0..band_field.len())
+        .min_by(|&a, &b| band_field[a].total_cmp(&band_field[b]))
+        .unwrap_or(0);
+    let fa_in_out = ctx.fa.filter(|_| tracker.onset_axial.is_some()).map(|k| {
+        let (mut si, mut ni, mut so, mut no) = (0.0, 0, 0.0, 0);
+        for e in 0..fem.mesh.elems.len() {
+            for g in 0..4 {
+                let v = states[4 * e + g][k];
+                if band.cells[e] {
+                    si += v;
+                    ni += 1;
+                } else {
+                    so += v;
+                    no += 1;
+                }
+            }
+        }
+        (si / ni.max(1) as f64, so / no.max(1) as f64)
+    });
+    let mut networks = serde_json::Value::Null;
+    if scene.output.pictures && !stopped {
+        figures::load_curve(
+            &out.join("load_curve.png"),
+            &rows,
+            if scene.title.is_empty() {
+                "biaxial test"
+            } else {
+                &scene.title
+            },
+        )?;
+        let marks = [
+            figures::Mark {
+                gp: outside,
+                label: "A".into(),
+            },
+            figures::Mark {
+                gp: inside,
+                label: "B".into(),
+            },
+        ];
+        ctx.contours(&solver, "final", &marks)?;
+        let pa = solver.mat.particles(outside).map_err(|e| e.to_string())?;
+        if !pa.is_empty() {
+            let ca = solver.mat.contacts(outside).map_err(|e| e.to_string())?;
+            let pb_ = solver.mat.particles(inside).map_err(|e| e.to_string())?;
+            let cb = solver.mat.contacts(inside).map_err(|e| e.to_string())?;
+            networks = json!({
+                "outside_gp": outside, "inside_gp": inside,
+                "outside": analysis::network_stats(&ca), "inside": analysis::network_stats(&cb),
+            });
+            figures::force_networks(
+                &out.join("force_network.png"),
+                &[
+                    (format!("(a) A outside, GP {outside}"), pa, ca),
+                    (format!("(b) B inside, GP {inside}"), pb_, cb),
+                ],
+            )?;
+        }
+    }
+    let wall = wall0 + t_start.elapsed().as_secs_f64();
+    let mat_s = solver.material_time;
+    let status = match (&failure, stopped) {
+        (Some(e), _) => format!("failed: {e}"),
+        (None, true) => "stopped".to_string(),
+        (None, false) => "completed".to_string(),
+    };
+    let summary = json!({
+        "title": scene.title,
+        "status": status,
+        "library": library,
+        "mesh": format!("{}x{}", scene.mesh.nx, scene.mesh.ny),
+        "gauss_points": fem.n_gps(),
+        "platens": format!("{:?}", scene.boundary.platens).to_lowercase(),
+        "confining_pressure": scene.boundary.confining_pressure,
+        "axial_strain_final": st.axial_strain,
+        "peak_deviatoric_stress": peak_q,
+        "axial_strain_at_peak": peak_e,
+        "final_deviatoric_stress": rows.last().map(|r| r.deviatoric_stress),
+        "localization_onset_axial_strain": tracker.onset_axial,
+        "localization_onset_increment": tracker.onset_increment,
+        "band_angle_deg": if tracker.onset_axial.is_some() { band.angle_deg } else { None },
+        "band_signed_angle_deg": if band.signed_angle_deg.is_finite() { Some(band.signed_angle_deg) } else { None },
+        "band_elongation": if band.elongation.is_finite() { Some(band.elongation) } else { None },
+        "band_cells": band.cells.iter().filter(|b| **b).count(),
+        "fa_inside_band": fa_in_out.map(|x| x.0),
+        "fa_outside_band": fa_in_out.map(|x| x.1),
+        "force_networks": networks,
+        "increments": st.increments,
+        "newton_iterations": st.newton_iterations,
+        "newton_iterations_per_increment": st.newton_iterations as f64 / (st.increments.max(1)) as f64,
+        "cutbacks": st.cutbacks,
+        "accepted_unconverged": st.accepted_unconverged,
+        "rve_updates": st.rve_updates,
+        "dem_steps": st.dem_steps,
+        "dem_steps_per_rve_update": st.dem_steps / st.rve_updates.max(1) as f64,
+        "wall_s": wall,
+        "material_s": mat_s,
+        "fem_and_output_s": wall - mat_s,
+        "material_fraction": mat_s / wall.max(1e-12),
+        "material_wall_s_per_rve_update": mat_s / st.rve_updates.max(1) as f64,
+        "resumed": resumed,
+    });
+    output::write_atomic(
+        &out.join("summary.json"),
+        serde_json::to_string_pretty(&summary).unwrap().as_bytes(),
+    )
+    .map_err(|e| e.to_string())?;
+    if let Some(e) = failure {
+        return Err(format!("run failed ({}): {e}", out.display()));
+    }
+    Ok(RunResult {
+        summary,
+        rows,
+        state: solver.state.clone(),
+        residual_histories: histories,
+        states,
+        state_names: names,
+    })
+}

@@ -1,0 +1,285 @@
+//! The host's scene: mesh, boundary conditions, loading, solver and output settings, and the
+//! material scene that is handed verbatim (re-serialized to TOML) to `gm_model_new`.
+//!
+//! Units are SI (m, Pa). The confining pressure and the axial strain are given
+//! **compression positive** (soil convention); inside the solver everything is tension positive.
+
+use serde::{Deserialize, Serialize};
+
+/// Platen type.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Platens {
+    /// Frictionless: bottom fixed vertically with the bottom-centre node (or bottom-left when
+    /// `nx` is odd) fixed horizontally; top nodes share a prescribed vertical displacement and are
+    /// free horizontally.
+    #[default]
+    Smooth,
+    /// Fully rough: top and bottom nodes are also fixed horizontally.
+    Rough,
+}
+
+/// Structured mesh of the rectangular sample.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MeshScene {
+    /// Elements across the width.
+    pub nx: usize,
+    /// Elements along the height.
+    pub ny: usize,
+    /// Sample width (m).
+    #[serde(default = "default_width")]
+    pub width: f64,
+    /// Sample height (m).
+    #[serde(default = "default_height")]
+    pub height: f64,
+}
+fn default_width() -> f64 {
+    0.1
+}
+fn default_height() -> f64 {
+    0.2
+}
+
+/// Boundary conditions.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundaryScene {
+    #[serde(default)]
+    pub platens: Platens,
+    /// Confining pressure on both lateral edges (Pa, compression positive).
+    pub confining_pressure: f64,
+}
+
+/// Loading program: the top platen moves down until `axial_strain` (compression positive).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LoadingScene {
+    /// Final axial strain of the sample (compression positive, e.g. 0.05 = 5 %).
+    pub axial_strain: f64,
+    /// Nominal axial strain increment per load step.
+    pub increment: f64,
+    /// Smallest increment allowed after cut-backs; below it the run stops with an error.
+    #[serde(default = "default_min_increment")]
+    pub min_increment: f64,
+}
+fn default_min_increment() -> f64 {
+    1e-7
+}
+
+/// Newton–Raphson settings.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverScene {
+    /// Tangent the plugin returns in the batch call: "elastic" (Eq. 9 estimate, default),
+    /// "consistent" or "secant". When given, it overrides `material.tangent`.
+    #[serde(default)]
+    pub tangent: Option<String>,
+    /// Convergence when ‖r_free‖ / ‖[f_ext, reactions]‖ < tolerance.
+    #[serde(default = "default_tol")]
+    pub tolerance: f64,
+    /// If > tolerance: after `max_iterations` an increment whose relative residual is below this is
+    /// accepted (counted as `accepted_unconverged`) instead of cut back — a safeguard against the
+    /// noise floor of the DEM response. 0 disables it.
+    #[serde(default)]
+    pub accept_tolerance: f64,
+    /// Newton iterations per increment before a cut-back.
+    #[serde(default = "default_max_it")]
+    pub max_iterations: usize,
+    /// Backtracking line search on ‖r‖ (halving), at most this many extra evaluations (0 = off).
+    #[serde(default = "default_ls")]
+    pub line_search: usize,
+    /// Increment factor on a cut-back (also capped by the plugin's step_ratio).
+    #[serde(default = "default_cut")]
+    pub cutback_factor: f64,
+    /// After this many converged increments in a row the increment grows by `growth_factor`
+    /// (never beyond `loading.increment`).
+    #[serde(default = "default_grow_after")]
+    pub grow_after: usize,
+    #[serde(default = "default_growth")]
+    pub growth_factor: f64,
+    /// Testing aid: the first `force_cutbacks` increment attempts are declared non-converged.
+    #[serde(default)]
+    pub force_cutbacks: usize,
+}
+fn default_tol() -> f64 {
+    1e-4
+}
+fn default_max_it() -> usize {
+    15
+}
+fn default_ls() -> usize {
+    2
+}
+fn default_cut() -> f64 {
+    0.5
+}
+fn default_grow_after() -> usize {
+    3
+}
+fn default_growth() -> f64 {
+    2.0
+}
+impl Default for SolverScene {
+    fn default() -> Self {
+        toml::from_str("").expect("defaults")
+    }
+}
+
+/// What is written.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OutputScene {
+    /// Write VTU/PVD, a checkpoint and the contour pictures every this many increments (and at the end).
+    #[serde(default = "default_save_every")]
+    pub save_every: usize,
+    #[serde(default = "yes")]
+    pub vtu: bool,
+    #[serde(default = "yes")]
+    pub pictures: bool,
+    #[serde(default = "yes")]
+    pub checkpoint: bool,
+}
+fn default_save_every() -> usize {
+    10
+}
+fn yes() -> bool {
+    true
+}
+impl Default for OutputScene {
+    fn default() -> Self {
+        toml::from_str("").expect("defaults")
+    }
+}
+
+/// Post-processing definitions (see docs/biaxial-host.md).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AnalysisScene {
+    /// Localization onset: first increment at which the coefficient of variation (std/mean)
+    /// of the incremental deviatoric strain Δεq over the Gauss points exceeds this value …
+    #[serde(default = "default_loc_thr")]
+    pub localization_cov: f64,
+    /// … for this many consecutive increments (the onset is the first of them).
+    #[serde(default = "default_persist")]
+    pub localization_persist: usize,
+    /// Band fit: cells whose εq accumulated since the onset is at least this fraction of the
+    /// maximum enter a weighted principal-axis fit.
+    #[serde(default = "default_band_frac")]
+    pub band_fraction: f64,
+}
+fn default_loc_thr() -> f64 {
+    0.5
+}
+fn default_persist() -> usize {
+    2
+}
+fn default_band_frac() -> f64 {
+    0.5
+}
+impl Default for AnalysisScene {
+    fn default() -> Self {
+        toml::from_str("").expect("defaults")
+    }
+}
+
+/// The whole host scene.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// Free text shown in the summary.
+    #[serde(default)]
+    pub title: String,
+    pub mesh: MeshScene,
+    pub boundary: BoundaryScene,
+    pub loading: LoadingScene,
+    #[serde(default)]
+    pub solver: SolverScene,
+    #[serde(default)]
+    pub output: OutputScene,
+    #[serde(default)]
+    pub analysis: AnalysisScene,
+    /// The plugin's material scene (`grainmat::material::MaterialScene`): passed to `gm_model_new`.
+    pub material: toml::Table,
+}
+
+/// Built-in presets (the files in examples/biaxial/presets/).
+pub const PRESETS: &[(&str, &str)] = &[
+    ("paper-2013", include_str!("presets/paper-2013.toml")),
+    ("quick", include_str!("presets/quick.toml")),
+    ("elastic", include_str!("presets/elastic.toml")),
+    (
+        "drucker-prager",
+        include_str!("presets/drucker-prager.toml"),
+    ),
+];
+
+/// Text of a preset by name.
+pub fn preset(name: &str) -> Result<&'static str, String> {
+    PRESETS
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, t)| *t)
+        .ok_or_else(|| {
+            let names: Vec<_> = PRESETS.iter().map(|(n, _)| *n).collect();
+            format!("unknown preset '{name}' (available: {})", names.join(", "))
+        })
+}
+
+impl Scene {
+    /// Parse and validate a scene from TOML text.
+    pub fn from_toml(text: &str) -> Result<Scene, String> {
+        let s: Scene = toml::from_str(text).map_err(|e| format!("scene: {e}"))?;
+        s.validate()?;
+        Ok(s)
+    }
+
+    fn validate(&self) -> Result<(), String> {
+        let m = &self.mesh;
+        if m.nx == 0 || m.ny == 0 {
+            return Err("mesh.nx and mesh.ny must be at least 1".into());
+        }
+        if !(m.width > 0.0 && m.height > 0.0) {
+            return Err("mesh.width and mesh.height must be positive (m)".into());
+        }
+        if !(self.boundary.confining_pressure.is_finite()) {
+            return Err("boundary.confining_pressure must be finite (Pa)".into());
+        }
+        let l = &self.loading;
+        if !(l.axial_strain > 0.0 && l.increment > 0.0 && l.min_increment > 0.0) {
+            return Err(
+                "loading.axial_strain, increment and min_increment must be positive".into(),
+            );
+        }
+        let s = &self.solver;
+        if !(s.tolerance > 0.0) || s.max_iterations == 0 {
+            return Err("solver.tolerance must be > 0 and solver.max_iterations >= 1".into());
+        }
+        if !(s.cutback_factor > 0.0 && s.cutback_factor < 1.0) {
+            return Err("solver.cutback_factor must lie in (0, 1)".into());
+        }
+        if !(s.growth_factor >= 1.0) {
+            return Err("solver.growth_factor must be >= 1".into());
+        }
+        if let Some(t) = &s.tangent {
+            if !["elastic", "consistent", "secant"].contains(&t.as_str()) {
+                return Err(format!(
+                    "solver.tangent must be elastic, consistent or secant, got '{t}'"
+                ));
+            }
+        }
+        if self.output.save_every == 0 {
+            return Err("output.save_every must be >= 1".into());
+        }
+        Ok(())
+    }
+
+    /// The material scene text for `gm_model_new` (TOML), with `solver.tangent` applied.
+    pub fn material_text(&self) -> String {
+        let mut t = self.material.clone();
+        if let Some(k) = &self.solver.tangent {
+            t.insert("tangent".into(), toml::Value::String(k.clone()));
+        }
+        toml::to_string(&t).expect("a TOML table serializes")
+    }
+}

@@ -1,0 +1,622 @@
+//! Assembly, boundary conditions and the incremental Newton–Raphson solver.
+//!
+//! Sign convention inside the solver: tension positive (as the C ABI). The load program is an
+//! axial compression `εa` (compression positive) applied as a prescribed downward displacement
+//! `-εa·H` of the top nodes; both lateral edges carry the constant traction `t = -p0 n`.
+//!
+//! One increment (paper, "solution procedure", done as Newton–Raphson):
+//! 1. `K(D) δ = r` with the tangents of the latest material response (the committed one at the
+//!    first iteration) and the remaining prescribed displacement on the constrained dofs;
+//! 2. all Gauss points are updated with their total strain increment since the last commit in
+//!    one batch call (`gm_update_batch`); `r = f_ext - f_int(σ)` on the free dofs;
+//! 3. if `‖r‖` grew, a backtracking line search halves the correction (at most
+//!    `solver.line_search` times) and keeps the best;
+//! 4. converged when `‖r_free‖ / ‖[f_ext, R]‖ < tolerance` (R: reactions) → commit; a material
+//!    failure, a `step_ratio < 1`, a non-finite residual or `max_iterations` → revert and cut back.
+
+use crate::backend::{BatchOut, MatError, MaterialBackend};
+use crate::linalg::Band;
+use crate::mesh::Mesh;
+use crate::q1::{self, GaussData};
+use crate::scene::{Platens, Scene, SolverScene};
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// The discretized boundary value problem (immutable during a run).
+pub struct Fem {
+    pub mesh: Mesh,
+    pub gauss: Vec<[GaussData; 4]>,
+    /// Constrained dofs (sorted).
+    pub fixed: Vec<usize>,
+    pub is_fixed: Vec<bool>,
+    /// Vertical dofs of the top platen (prescribed `-εa H`).
+    pub top_y: Vec<usize>,
+    pub bottom_y: Vec<usize>,
+    /// External nodal forces of the confining traction (N/m).
+    pub f_ext: Vec<f64>,
+    pub confining: f64,
+    pub band: usize,
+}
+
+impl Fem {
+    pub fn new(scene: &Scene) -> Result<Fem, String> {
+        let m = &scene.mesh;
+        let mesh = Mesh::new(m.nx, m.ny, m.width, m.height);
+        let mut gauss = Vec::with_capacity(mesh.elems.len());
+        for e in &mesh.elems {
+            let xy = [
+                mesh.nodes[e[0]],
+                mesh.nodes[e[1]],
+                mesh.nodes[e[2]],
+                mesh.nodes[e[3]],
+            ];
+            gauss.push(q1::element_gauss(&xy)?);
+        }
+        let nd = mesh.n_dofs();
+        let mut is_fixed = vec![false; nd];
+        let top_y: Vec<usize> = mesh.top_nodes().iter().map(|&n| 2 * n + 1).collect();
+        let bottom_y: Vec<usize> = mesh.bottom_nodes().iter().map(|&n| 2 * n + 1).collect();
+        for &d in top_y.iter().chain(bottom_y.iter()) {
+            is_fixed[d] = true;
+        }
+        match scene.boundary.platens {
+            Platens::Smooth => {
+                // one node fixed horizontally: the bottom-centre node keeps the problem symmetric
+                let i = if mesh.nx % 2 == 0 { mesh.nx / 2 } else { 0 };
+                is_fixed[2 * mesh.node(i, 0)] = true;
+            }
+            Platens::Rough => {
+                for n in mesh.top_nodes().into_iter().chain(mesh.bottom_nodes()) {
+                    is_fixed[2 * n] = true;
+                }
+            }
+        }
+        let fixed: Vec<usize> = (0..nd).filter(|&d| is_fixed[d]).collect();
+        // confining traction t = -p0 n on x = 0 (n = -ex) and x = W (n = +ex), consistent
+        // (lumped = consistent for linear edges with constant traction) nodal forces
+        let p0 = scene.boundary.confining_pressure;
+        let mut f_ext = vec![0.0; nd];
+        for (side, sign) in [(mesh.left_nodes(), 1.0), (mesh.right_nodes(), -1.0)] {
+            for w in side.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                let len = (mesh.nodes[b][1] - mesh.nodes[a][1]).abs();
+                f_ext[2 * a] += sign * p0 * 0.5 * len;
+                f_ext[2 * b] += sign * p0 * 0.5 * len;
+            }
+        }
+        let band = mesh.half_bandwidth();
+        Ok(Fem {
+            mesh,
+            gauss,
+            fixed,
+            is_fixed,
+            top_y,
+            bottom_y,
+            f_ext,
+            confining: p0,
+            band,
+        })
+    }
+
+    pub fn n_gps(&self) -> usize {
+        self.mesh.n_gps()
+    }
+
+    fn elem_u(&self, e: usize, u: &[f64]) -> [f64; 8] {
+        let mut ue = [0.0; 8];
+        for (a, &n) in self.mesh.elems[e].iter().enumerate() {
+            ue[2 * a] = u[2 * n];
+            ue[2 * a + 1] = u[2 * n + 1];
+        }
+        ue
+    }
+
+    /// Strain (Voigt) at every Gauss point from nodal displacements.
+    pub fn gp_strains(&self, u: &[f64]) -> Vec<[f64; 3]> {
+        let mut out = Vec::with_capacity(self.n_gps());
+        for e in 0..self.mesh.elems.len() {
+            let ue = self.elem_u(e, u);
+            for g in 0..4 {
+                out.push(q1::strain(&self.gauss[e][g], &ue));
+            }
+        }
+        out
+    }
+
+    /// Internal force `Σ Bᵀ σ w detJ` (N/m).
+    pub fn internal_force(&self, stress: &[[f64; 3]]) -> Vec<f64> {
+        let mut f = vec![0.0; self.mesh.n_dofs()];
+        for (e, conn) in self.mesh.elems.iter().enumerate() {
+            let mut fe = [0.0; 8];
+            for g in 0..4 {
+                q1::add_internal_force(&self.gauss[e][g], &stress[4 * e + g], &mut fe);
+            }
+            for (a, &n) in conn.iter().enumerate() {
+                f[2 * n] += fe[2 * a];
+                f[2 * n + 1] += fe[2 * a + 1];
+            }
+        }
+        f
+    }
+
+    /// Tangent stiffness from the Gauss-point tangents (row-major 3×3 each).
+    pub fn stiffness(&self, tangent: &[[f64; 9]]) -> Band {
+        let mut k = Band::zeros(self.mesh.n_dofs(), self.band);
+        for (e, conn) in self.mesh.elems.iter().enumerate() {
+            let mut ke = [[0.0; 8]; 8];
+            for g in 0..4 {
+                q1::add_stiffness(&self.gauss[e][g], &tangent[4 * e + g], &mut ke);
+            }
+            for (a, &na) in conn.iter().enumerate() {
+                for ia in 0..2 {
+                    let r = 2 * na + ia;
+                    for (b, &nb) in conn.iter().enumerate() {
+                        for ib in 0..2 {
+                            k.add(r, 2 * nb + ib, ke[2 * a + ia][2 * b + ib]);
+                        }
+                    }
+                }
+            }
+        }
+        k
+    }
+
+    /// Solve `K δ = r` on the free dofs with `δ = val[c]` on constrained dof `c`.
+    pub fn solve_constrained(
+        &self,
+        mut k: Band,
+        r: &[f64],
+        val: &[f64],
+    ) -> Result<Vec<f64>, String> {
+        let nd = self.mesh.n_dofs();
+        let mut rhs = r.to_vec();
+        let scale = (0..nd)
+            .map(|i| k.get(i, i).abs())
+            .fold(0.0, f64::max)
+            .max(1.0);
+        for &c in &self.fixed {
+            let v = val[c];
+            for i in k.row_range(c) {
+                if i != c {
+                    let kic = k.get(i, c);
+                    rhs[i] -= kic * v;
+                    k.set(i, c, 0.0);
+                    k.set(c, i, 0.0);
+                }
+            }
+            k.set(c, c, scale);
+            rhs[c] = scale * v;
+        }
+        k.solve(&mut rhs)?;
+        Ok(rhs)
+    }
+
+    /// Area-weighted average of a Gauss-point quantity.
+    pub fn gp_average(&self, f: impl Fn(usize) -> f64) -> f64 {
+        let (mut s, mut a) = (0.0, 0.0);
+        for e in 0..self.mesh.elems.len() {
+            for g in 0..4 {
+                let w = self.gauss[e][g].wdet;
+                s += w * f(4 * e + g);
+                a += w;
+            }
+        }
+        s / a
+    }
+}
+
+/// Euclidean norm.
+pub fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// Everything the host needs to continue a run (checkpointed bit-exactly).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct HostState {
+    /// Committed nodal displacements (m).
+    pub u: Vec<f64>,
+    /// Committed total strain at each Gauss point.
+    pub strain: Vec<[f64; 3]>,
+    /// Committed stress at each Gauss point (Pa, tension positive).
+    pub stress: Vec<[f64; 3]>,
+    /// Tangent of the committed response at each Gauss point.
+    pub tangent: Vec<[f64; 9]>,
+    /// Committed `dem_steps` state variable per point (if the law has one).
+    pub dem_steps_committed: Vec<f64>,
+    /// Committed axial strain (compression positive).
+    pub axial_strain: f64,
+    /// Current axial strain increment.
+    pub increment: f64,
+    /// Converged increments since the last cut-back or growth.
+    pub streak: usize,
+    pub increments: usize,
+    pub newton_iterations: usize,
+    pub cutbacks: usize,
+    pub rve_updates: u64,
+    pub dem_steps: f64,
+    pub accepted_unconverged: usize,
+    pub forced_left: usize,
+}
+
+/// Result of one converged increment.
+#[derive(Clone, Debug)]
+pub struct IncrementResult {
+    pub iterations: usize,
+    pub cutbacks: usize,
+    pub residuals: Vec<f64>,
+    pub dem_steps: f64,
+    pub d_axial: f64,
+    /// Strain increment of each Gauss point over this increment.
+    pub dstrain: Vec<[f64; 3]>,
+    pub reactions: Vec<f64>,
+    pub material_s: f64,
+    pub unconverged_accept: bool,
+}
+
+/// Why an attempt failed.
+enum Attempt {
+    Converged(Box<IncrementResult>),
+    /// Recoverable: cut the increment by this factor.
+    Cut(f64, String),
+}
+
+/// Material + FEM: runs increments.
+pub struct Solver<'a> {
+    pub fem: &'a Fem,
+    pub cfg: SolverScene,
+    pub mat: Box<dyn MaterialBackend + 'a>,
+    pub state: HostState,
+    pub dem_index: Option<usize>,
+    out: BatchOut,
+    pub material_time: f64,
+    pub nominal_increment: f64,
+    pub min_increment: f64,
+    pub verbose: bool,
+}
+
+/// One evaluated trial.
+struct Eval {
+    du: Vec<f64>,
+    norm: f64,
+    r: Vec<f64>,
+    reactions: Vec<f64>,
+    stress: Vec<[f64; 3]>,
+    tangent: Vec<[f64; 9]>,
+    min_ratio: f64,
+    dem_steps: f64,
+}
+
+impl<'a> Solver<'a> {
+    /// A solver at the material's initial state: one zero-increment batch update gives the
+    /// initial stress and tangent, then the points are reverted (nothing committed).
+    pub fn new(
+        fem: &'a Fem,
+        scene: &Scene,
+        mut mat: Box<dyn MaterialBackend + 'a>,
+    ) -> Result<Solver<'a>, String> {
+        let n = fem.n_gps();
+        if mat.n_points() != n {
+            return Err(format!("material has {} points, mesh {n}", mat.n_points()));
+        }
+        let names = mat.state_names();
+        let dem_index = names.iter().position(|s| s == "dem_steps");
+        let mut out = BatchOut::new(n);
+        let t0 = Instant::now();
+        mat.update_batch(&vec![[0.0; 3]; n], &mut out)
+            .map_err(|e| format!("initial material update: {e}"))?;
+        let dem0 = match dem_index {
+            Some(k) => mat
+                .states()
+                .map_err(|e| e.to_string())?
+                .iter()
+                .map(|s| s[k])
+                .collect(),
+            None => Vec::new(),
+        };
+        mat.revert().map_err(|e| e.to_string())?;
+        let material_time = t0.elapsed().as_secs_f64();
+        let state = HostState {
+            u: vec![0.0; fem.mesh.n_dofs()],
+            strain: vec![[0.0; 3]; n],
+            stress: out.stress.clone(),
+            tangent: out.tangent.clone(),
+            dem_steps_committed: dem0,
+            axial_strain: 0.0,
+            increment: scene.loading.increment,
+            streak: 0,
+            increments: 0,
+            newton_iterations: 0,
+            cutbacks: 0,
+            rve_updates: n as u64,
+            dem_steps: 0.0,
+            accepted_unconverged: 0,
+            forced_left: scene.solver.force_cutbacks,
+        };
+        Ok(Solver {
+            fem,
+            cfg: scene.solver.clone(),
+            mat,
+            state,
+            dem_index,
+            out,
+            material_time,
+            nominal_increment: scene.loading.increment,
+            min_increment: scene.loading.min_increment,
+            verbose: false,
+        })
+    }
+
+    /// Reactions `R = f_int - f_ext` at the constrained dofs (zero elsewhere) and the residual
+    /// `r = f_ext - f_int` at the free dofs (zero at constrained ones).
+    fn residual(&self, stress: &[[f64; 3]]) -> (Vec<f64>, Vec<f64>, f64) {
+        let fi = self.fem.internal_force(stress);
+        let nd = fi.len();
+        let mut r = vec![0.0; nd];
+        let mut reac = vec![0.0; nd];
+        for d in 0..nd {
+            if self.fem.is_fixed[d] {
+                reac[d] = fi[d] - self.fem.f_ext[d];
+            } else {
+                r[d] = self.fem.f_ext[d] - fi[d];
+            }
+        }
+        let reference = (norm(&self.fem.f_ext).powi(2) + norm(&reac).powi(2)).sqrt();
+        let rel = norm(&r) / reference.max(f64::MIN_POSITIVE);
+        (r, reac, rel)
+    }
+
+    /// The committed state's reactions.
+    pub fn committed_reactions(&self) -> Vec<f64> {
+        self.residual(&self.state.stress).1
+    }
+
+    /// Relative residual of the committed state.
+    pub fn committed_residual(&self) -> f64 {
+        self.residual(&self.state.stress).2
+    }
+
+    fn evaluate(&mut self, du: Vec<f64>) -> Result<Eval, MatError> {
+        let de = self.fem.gp_strains(&du);
+        let t0 = Instant::now();
+        let res = self.mat.update_batch(&de, &mut self.out);
+        self.state.rve_updates += de.len() as u64;
+        let mut dem_steps = 0.0;
+        if res.is_ok() {
+            if let Some(k) = self.dem_index {
+                let st = self.mat.states()?;
+                for (p, s) in st.iter().enumerate() {
+                    dem_steps += s[k] - self.state.dem_steps_committed[p];
+                }
+            }
+        }
+        self.material_time += t0.elapsed().as_secs_f64();
+        res?;
+        let (r, reactions, rel) = self.residual(&self.out.stress);
+        let min_ratio = self.out.step_ratio.iter().cloned().fold(1.0, f64::min);
+        Ok(Eval {
+            du,
+            norm: rel,
+            r,
+            reactions,
+            stress: self.out.stress.clone(),
+            tangent: self.out.tangent.clone(),
+            min_ratio,
+            dem_steps,
+        })
+    }
+
+    /// One attempt at an axial-strain increment `d_axial` (compression positive).
+    fn attempt(&mut self, d_axial: f64) -> Result<Attempt, String> {
+        let fem = self.fem;
+        let nd = fem.mesh.n_dofs();
+        let mut target = vec![0.0; nd];
+        for &d in &fem.top_y {
+            target[d] = -d_axial * fem.mesh.height;
+        }
+        let mut du = vec![0.0; nd];
+        let (mut r, _, mut prev) = self.residual(&self.state.stress);
+        let mut tangent = self.state.tangent.clone();
+        let mut residuals = Vec::new();
+        let mut dem_steps = 0.0;
+        let mut best: Option<Eval> = None;
+        let m0 = self.material_time;
+        for it in 1..=self.cfg.max_iterations {
+            let k = fem.stiffness(&tangent);
+            let val: Vec<f64> = (0..nd).map(|d| target[d] - du[d]).collect();
+            let delta = match fem.solve_constrained(k, &r, &val) {
+                Ok(x) => x,
+                Err(e) => return Ok(Attempt::Cut(self.cfg.cutback_factor, e)),
+            };
+            let trial = |a: f64| -> Vec<f64> { (0..nd).map(|d| du[d] + a * delta[d]).collect() };
+            let mut ev = match self.evaluate(trial(1.0)) {
+                Ok(e) => e,
+                Err(e) if e.recoverable() => {
+                    return Ok(Attempt::Cut(self.cfg.cutback_factor, e.to_string()))
+                }
+                Err(e) => return Err(e.to_string()),
+            };
+            dem_steps += ev.dem_steps;
+            // backtracking line search from the second iteration on (the first one carries the
+            // prescribed displacement, its residual is not comparable)
+            if it > 1 && ev.norm.is_finite() && ev.norm > prev && ev.min_ratio >= 1.0 {
+                let mut alpha = 1.0;
+                let mut kept = ev;
+                let mut kept_alpha = 1.0;
+                let mut last_alpha = 1.0;
+                for _ in 0..self.cfg.line_search {
+                    alpha *= 0.5;
+                    let e2 = match self.evaluate(trial(alpha)) {
+                        Ok(e) => e,
+                        Err(e) if e.recoverable() => {
+                            return Ok(Attempt::Cut(self.cfg.cutback_factor, e.to_string()))
+                        }
+                        Err(e) => return Err(e.to_string()),
+                    };
+                    dem_steps += e2.dem_steps;
+                    last_alpha = alpha;
+                    let better = e2.norm < kept.norm;
+                    if better {
+                        kept = e2;
+                        kept_alpha = alpha;
+                    }
+                    if kept.norm <= prev {
+                        break;
+                    }
+                }
+                if kept_alpha != last_alpha {
+                    // the points hold the last trial: re-evaluate the kept one
+                    kept = match self.evaluate(trial(kept_alpha)) {
+                        Ok(e) => e,
+                        Err(e) if e.recoverable() => {
+                            return Ok(Attempt::Cut(self.cfg.cutback_factor, e.to_string()))
+                        }
+                        Err(e) => return Err(e.to_string()),
+                    };
+                    dem_steps += kept.dem_steps;
+                }
+                ev = kept;
+            }
+            residuals.push(ev.norm);
+            if self.verbose {
+                eprintln!("  it {it}: |r|/|f| = {:.3e}", ev.norm);
+            }
+            if ev.min_ratio < 1.0 {
+                let f = ev.min_ratio.clamp(0.1, self.cfg.cutback_factor);
+                return Ok(Attempt::Cut(
+                    f,
+                    format!(
+                        "material asked for a smaller step (step_ratio {:.3})",
+                        ev.min_ratio
+                    ),
+                ));
+            }
+            if !ev.norm.is_finite() {
+                return Ok(Attempt::Cut(
+                    self.cfg.cutback_factor,
+                    "non-finite residual".into(),
+                ));
+            }
+            let converged = ev.norm < self.cfg.tolerance;
+            let last = it == self.cfg.max_iterations;
+            let accept_loose = last
+                && self.cfg.accept_tolerance > self.cfg.tolerance
+                && ev.norm < self.cfg.accept_tolerance;
+            if converged || accept_loose {
+                if self.state.forced_left > 0 {
+                    self.state.forced_left -= 1;
+                    return Ok(Attempt::Cut(
+                        self.cfg.cutback_factor,
+                        "forced non-convergence (solver.force_cutbacks)".into(),
+                    ));
+                }
+                let dstrain = fem.gp_strains(&ev.du);
+                let res = IncrementResult {
+                    iterations: it,
+                    cutbacks: 0,
+                    residuals,
+                    dem_steps,
+                    d_axial,
+                    dstrain,
+                    reactions: ev.reactions.clone(),
+                    material_s: self.material_time - m0,
+                    unconverged_accept: !converged,
+                };
+                best = Some(ev);
+                let ev = best.take().unwrap();
+                self.accept(ev, &res)?;
+                return Ok(Attempt::Converged(Box::new(res)));
+            }
+            prev = ev.norm;
+            r = ev.r.clone();
+            tangent = ev.tangent.clone();
+            du = ev.du.clone();
+            best = Some(ev);
+        }
+        let _ = best;
+        Ok(Attempt::Cut(
+            self.cfg.cutback_factor,
+            format!(
+                "no convergence in {} iterations (last |r|/|f| = {:.3e})",
+                self.cfg.max_iterations,
+                residuals.last().copied().unwrap_or(f64::NAN)
+            ),
+        ))
+    }
+
+    fn accept(&mut self, ev: Eval, res: &IncrementResult) -> Result<(), String> {
+        let t0 = Instant::now();
+        self.mat.commit().map_err(|e| e.to_string())?;
+        if let Some(k) = self.dem_index {
+            let st = self.mat.states().map_err(|e| e.to_string())?;
+            for (p, s) in st.iter().enumerate() {
+                self.state.dem_steps_committed[p] = s[k];
+            }
+        }
+        self.material_time += t0.elapsed().as_secs_f64();
+        let s = &mut self.state;
+        for (d, x) in s.u.iter_mut().enumerate() {
+            *x += ev.du[d];
+        }
+        for (p, e) in s.strain.iter_mut().enumerate() {
+            for i in 0..3 {
+                e[i] += res.dstrain[p][i];
+            }
+        }
+        s.stress = ev.stress;
+        s.tangent = ev.tangent;
+        s.axial_strain += res.d_axial;
+        Ok(())
+    }
+
+    /// Advance by one converged increment towards `target` axial strain, cutting back as needed.
+    pub fn step(&mut self, target: f64) -> Result<IncrementResult, String> {
+        let mut cuts = 0;
+        loop {
+            let remaining = target - self.state.axial_strain;
+            let h = self.state.increment.min(remaining);
+            let h = if remaining - h < 1e-9 * target {
+                remaining
+            } else {
+                h
+            };
+            match self.attempt(h)? {
+                Attempt::Converged(mut res) => {
+                    let s = &mut self.state;
+                    s.increments += 1;
+                    s.newton_iterations += res.iterations;
+                    s.dem_steps += res.dem_steps;
+                    if res.unconverged_accept {
+                        s.accepted_unconverged += 1;
+                    }
+                    s.streak += 1;
+                    if s.streak >= self.cfg.grow_after && s.increment < self.nominal_increment {
+                        s.increment =
+                            (s.increment * self.cfg.growth_factor).min(self.nominal_increment);
+                        s.streak = 0;
+                    }
+                    res.cutbacks = cuts;
+                    return Ok(*res);
+                }
+                Attempt::Cut(f, why) => {
+                    let t0 = Instant::now();
+                    self.mat.revert().map_err(|e| e.to_string())?;
+                    self.material_time += t0.elapsed().as_secs_f64();
+                    let s = &mut self.state;
+                    s.cutbacks += 1;
+                    cuts += 1;
+                    s.streak = 0;
+                    s.increment = h * f;
+                    if self.verbose {
+                        eprintln!("cut-back to {:.3e}: {why}", s.increment);
+                    }
+                    if s.increment < self.min_increment {
+                        return Err(format!(
+                            "increment {:.3e} below loading.min_increment after a cut-back at axial strain {:.5}: {why}",
+                            s.increment, s.axial_strain
+                        ));
+                    }
+                }
+            }
+        }
+    }
+}
