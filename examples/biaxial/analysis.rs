@@ -8,7 +8,7 @@
 //!   strain without an onset), averaged per cell; cells with `f >= band_fraction · max f` enter an
 //!   `f`-weighted principal-axis fit of their centres; the angle of the major axis with the
 //!   horizontal (0–90°) is the band angle. Reported only when the fit is elongated (eigenvalue
-//!   ratio > 4) and an onset was found.
+//!   ratio > 8) and an onset was found.
 
 use crate::output::deviatoric_strain;
 use crate::solver::Fem;
@@ -145,7 +145,7 @@ pub fn fit_band(fem: &Fem, f_gp: &[f64], fraction: f64) -> Band {
     let deg = theta.to_degrees();
     out.signed_angle_deg = deg;
     out.elongation = if l2 > 0.0 { l1 / l2 } else { f64::INFINITY };
-    if out.elongation > 4.0 {
+    if out.elongation > 8.0 {
         out.angle_deg = Some(deg.abs().min(180.0 - deg.abs()));
     }
     out

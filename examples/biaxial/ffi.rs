@@ -136,6 +136,17 @@ fn dlerror_text() -> String {
     }
 }
 
+/// Reinterpret a `dlsym` address as the function pointer type `F`.
+///
+/// # Safety
+/// `p` must be the address of a function whose C signature is exactly `F`.
+unsafe fn fn_from_symbol<F: Copy>(p: *mut c_void) -> F {
+    // function and data pointers have the same size on the supported (ELF) platforms
+    assert_eq!(std::mem::size_of::<F>(), std::mem::size_of::<*mut c_void>());
+    // SAFETY: same size (checked); validity of the signature is the caller's contract.
+    unsafe { std::mem::transmute_copy::<*mut c_void, F>(&p) }
+}
+
 macro_rules! sym {
     ($h:expr, $name:literal) => {{
         let cname = concat!($name, "\0");
@@ -145,9 +156,8 @@ macro_rules! sym {
             return Err(format!("symbol {} not found: {}", $name, dlerror_text()));
         }
         // SAFETY: the symbol is the C function of that name declared in include/grainmat.h,
-        // whose signature the field type of `Api` transcribes; function and data pointers have
-        // the same size on the supported (ELF) platforms.
-        unsafe { std::mem::transmute::<*mut c_void, _>(p) }
+        // whose signature the field type of `Api` transcribes.
+        unsafe { fn_from_symbol(p) }
     }};
 }
 
@@ -317,10 +327,6 @@ impl Plugin {
             });
         }
         Ok(names)
-    }
-
-    pub fn library(&self) -> &Library {
-        &self.lib
     }
 
     /// Query-then-fill helper for the `(buf, len, written)` calls that count doubles.

@@ -190,12 +190,12 @@ pub fn contour(
     c.save(path)
 }
 
+/// One RVE picture: title, discs `[x, y, r]`, contacts `[x1, y1, x2, y2, fn]`.
+pub type Panel = (String, Vec<[f64; 3]>, Vec<[f64; 5]>);
+
 /// Contact force networks of several RVEs side by side with one common force scale:
 /// line width ∝ normal force (max 9 px at the largest force of all panels).
-pub fn force_networks(
-    path: &Path,
-    panels: &[(String, Vec<[f64; 3]>, Vec<[f64; 5]>)],
-) -> Result<(), String> {
+pub fn force_networks(path: &Path, panels: &[Panel]) -> Result<(), String> {
     let pw = 520usize;
     let mut c = Canvas::new(pw * panels.len().max(1), pw + 60);
     let fmax = panels

@@ -49,7 +49,8 @@ impl Band {
     pub fn row_range(&self, i: usize) -> std::ops::Range<usize> {
         i.saturating_sub(self.b)..(i + self.b + 1).min(self.n)
     }
-    /// `y = A x`.
+    /// `y = A x` (used by the tests).
+    #[allow(dead_code)]
     pub fn mul(&self, x: &[f64]) -> Vec<f64> {
         (0..self.n)
             .map(|i| self.row_range(i).map(|j| self.get(i, j) * x[j]).sum())

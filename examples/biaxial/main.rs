@@ -7,6 +7,9 @@
 //! cargo run --release --example biaxial -- [SCENE.toml] [--preset NAME] [--out DIR] [--lib PATH] [--json] [--quiet] [--resume]
 //! ```
 
+// Numerical kernels index several arrays in step; `!(x > 0.0)` is used on purpose to reject NaN.
+#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
+
 mod analysis;
 mod backend;
 mod checkpoint;
@@ -59,6 +62,9 @@ struct Cli {
     /// Print the Newton residuals of every iteration to standard error.
     #[arg(long)]
     verbose: bool,
+    /// Use the host's own linear elasticity instead of the plugin (development cross-check).
+    #[arg(long)]
+    builtin_elastic: bool,
     /// Print the text of a preset and exit.
     #[arg(long)]
     print_preset: Option<String>,
@@ -117,7 +123,13 @@ fn main() {
         stop_after: cli.stop_after,
         verbose: cli.verbose,
     };
-    match run::run(&text, &opts) {
+    let result = if cli.builtin_elastic {
+        scene::Scene::from_toml(&text)
+            .and_then(|s| run::builtin_elastic(&s).and_then(|b| run::run_with(&text, &s, &opts, b)))
+    } else {
+        run::run(&text, &opts)
+    };
+    match result {
         Ok(r) => {
             if !cli.quiet {
                 eprintln!("{}", serde_json::to_string_pretty(&r.summary).unwrap());

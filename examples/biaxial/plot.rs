@@ -5,7 +5,6 @@
 use std::path::Path;
 
 pub type Rgb = [u8; 3];
-pub const WHITE: Rgb = [255, 255, 255];
 pub const BLACK: Rgb = [0, 0, 0];
 pub const GREY: Rgb = [170, 170, 170];
 pub const BLUE: Rgb = [31, 90, 180];
@@ -327,7 +326,7 @@ pub fn chart(
                 2.0,
                 s.colour,
             );
-            c.text(px0 + pw - 124.0, ly, s.label, 1, BLACK);
+            c.text(px0 + pw - 164.0, ly, s.label, 1, BLACK);
         }
     }
 }

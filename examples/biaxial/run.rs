@@ -23,7 +23,9 @@ pub struct Options {
     pub verbose: bool,
 }
 
-/// What a run returns (also written to `summary.json`).
+/// What a run returns (the summary is also written to `summary.json`; the rest is read by the
+/// tests in tests/host_*.rs).
+#[allow(dead_code)]
 pub struct RunResult {
     pub summary: serde_json::Value,
     pub rows: Vec<Row>,
@@ -50,6 +52,37 @@ pub fn open_plugin(
     let l = crate::ffi::Library::open(&path)?;
     let p = crate::ffi::Plugin::new(l, &scene.material_text(), n).map_err(|e| e.to_string())?;
     Ok(Box::new(p))
+}
+
+/// The in-host linear-elastic backend built from `material.law.{young, poisson, initial_stress}`
+/// (development and cross-checks of the plugin's `linear_elastic` law).
+pub fn builtin_elastic(scene: &Scene) -> Result<Box<dyn MaterialBackend>, String> {
+    let law = scene
+        .material
+        .get("law")
+        .and_then(|v| v.as_table())
+        .ok_or("material.law missing")?;
+    let num = |k: &str| -> Result<f64, String> {
+        law.get(k)
+            .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+            .ok_or_else(|| format!("material.law.{k} missing for the builtin elastic backend"))
+    };
+    let mut s0 = [0.0; 3];
+    if let Some(a) = law.get("initial_stress").and_then(|v| v.as_array()) {
+        for (i, v) in a.iter().take(3).enumerate() {
+            s0[i] = v
+                .as_float()
+                .or_else(|| v.as_integer().map(|i| i as f64))
+                .unwrap_or(0.0);
+        }
+    }
+    let n = 4 * scene.mesh.nx * scene.mesh.ny;
+    Ok(Box::new(crate::backend::BuiltinElastic::new(
+        n,
+        num("young")?,
+        num("poisson")?,
+        s0,
+    )))
 }
 
 /// Run the scene with the grainmat plugin.

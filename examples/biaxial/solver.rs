@@ -41,7 +41,11 @@ pub struct Fem {
 impl Fem {
     pub fn new(scene: &Scene) -> Result<Fem, String> {
         let m = &scene.mesh;
-        let mesh = Mesh::new(m.nx, m.ny, m.width, m.height);
+        Fem::with_mesh(scene, Mesh::new(m.nx, m.ny, m.width, m.height))
+    }
+
+    /// The problem on a given (possibly distorted) structured mesh.
+    pub fn with_mesh(scene: &Scene, mesh: Mesh) -> Result<Fem, String> {
         let mut gauss = Vec::with_capacity(mesh.elems.len());
         for e in &mesh.elems {
             let xy = [

@@ -1,0 +1,549 @@
+//! The biaxial host's FEM core against closed-form laws through the C ABI: Q1 patch test,
+//! analytic elastic biaxial solution, quadratic Newton with Drucker–Prager, cut-back with revert,
+//! and bit-exact checkpoint/resume. The host's modules are compiled into this test crate from
+//! examples/biaxial/ (the example binary itself is not needed); the plugin is the
+//! `libgrainmat.so` that `cargo test --release` builds next to the test binaries' folder
+//! (override with GRAINMAT_LIB).
+#![allow(
+    dead_code,
+    clippy::needless_range_loop,
+    clippy::neg_cmp_op_on_partial_ord
+)]
+
+#[path = "../examples/biaxial/analysis.rs"]
+mod analysis;
+#[path = "../examples/biaxial/backend.rs"]
+mod backend;
+#[path = "../examples/biaxial/checkpoint.rs"]
+mod checkpoint;
+#[path = "../examples/biaxial/ffi.rs"]
+mod ffi;
+#[path = "../examples/biaxial/figures.rs"]
+mod figures;
+#[path = "../examples/biaxial/linalg.rs"]
+mod linalg;
+#[path = "../examples/biaxial/mesh.rs"]
+mod mesh;
+#[path = "../examples/biaxial/output.rs"]
+mod output;
+#[path = "../examples/biaxial/plot.rs"]
+mod plot;
+#[path = "../examples/biaxial/q1.rs"]
+mod q1;
+#[path = "../examples/biaxial/run.rs"]
+mod run;
+#[path = "../examples/biaxial/scene.rs"]
+mod scene;
+#[path = "../examples/biaxial/solver.rs"]
+mod solver;
+
+use backend::{BatchOut, MatError, MaterialBackend};
+use std::path::PathBuf;
+
+/// The cdylib built with this test: `target/<profile>/libgrainmat.so` (the test binary lives in
+/// `target/<profile>/deps/`), or `$GRAINMAT_LIB`.
+fn lib_path() -> PathBuf {
+    if let Ok(p) = std::env::var("GRAINMAT_LIB") {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap();
+    let p = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("libgrainmat.so");
+    assert!(
+        p.exists(),
+        "{} not found: run `cargo test --release` (it builds the cdylib) or set GRAINMAT_LIB",
+        p.display()
+    );
+    p
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("grainmat-host-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn opts(name: &str) -> run::Options {
+    run::Options {
+        out: tmp_dir(name),
+        lib: Some(lib_path()),
+        quiet: true,
+        ..Default::default()
+    }
+}
+
+fn preset(name: &str) -> String {
+    scene::preset(name).unwrap().to_string()
+}
+
+/// Replace `key = ...` (first occurrence at the start of a line) in a TOML text.
+fn set(text: &str, key: &str, value: &str) -> String {
+    let mut done = false;
+    let out: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if !done && l.trim_start().starts_with(&format!("{key} ")) {
+                done = true;
+                format!("{key} = {value}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert!(done, "key {key} not in the scene");
+    out.join("\n") + "\n"
+}
+
+fn plugin(scene: &scene::Scene, n: usize) -> ffi::Plugin {
+    let lib = ffi::Library::open(&lib_path()).expect("load libgrainmat");
+    ffi::Plugin::new(lib, &scene.material_text(), n).expect("model")
+}
+
+#[test]
+fn abi_version_rule() {
+    let want = ffi::expected_abi();
+    assert!(ffi::abi_compatible(want, want));
+    assert!(!ffi::abi_compatible(want + 10000, want));
+    // the library we test against is the one of this package
+    let lib = ffi::Library::open(&lib_path()).unwrap();
+    assert_eq!(lib.abi, want, "library ABI {} vs package {}", lib.abi, want);
+    assert_eq!(lib.version, env!("CARGO_PKG_VERSION"));
+}
+
+#[test]
+fn banded_lu_solves_a_nonsymmetric_system() {
+    let n = 40;
+    let b = 5;
+    let mut a = linalg::Band::zeros(n, b);
+    let mut dense = nalgebra::DMatrix::<f64>::zeros(n, n);
+    let mut seed = 12345u64;
+    let mut rnd = || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        ((seed >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+    };
+    for i in 0..n {
+        for j in i.saturating_sub(b)..(i + b + 1).min(n) {
+            let v = if i == j { 10.0 + rnd() } else { rnd() };
+            a.set(i, j, v);
+            dense[(i, j)] = v;
+        }
+    }
+    let x: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
+    let mut rhs = a.mul(&x);
+    a.clone().solve(&mut rhs).unwrap();
+    let err = rhs
+        .iter()
+        .zip(&x)
+        .map(|(p, q)| (p - q).abs())
+        .fold(0.0, f64::max);
+    assert!(err < 1e-13, "banded LU error {err:e}");
+    let y = dense
+        .lu()
+        .solve(&nalgebra::DVector::from_vec(a.mul(&x)))
+        .unwrap();
+    assert!((0..n).all(|i| (y[i] - x[i]).abs() < 1e-12));
+}
+
+/// Q1 patch test through the ABI: a distorted mesh, every boundary node given the linear field
+/// u = A x + c; the interior nodes must reproduce it and every Gauss point must get the same
+/// strain and stress, with the interior residual at round-off.
+#[test]
+fn q1_patch_test_through_the_abi() {
+    let text = preset("elastic");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    let mut m = mesh::Mesh::new(4, 5, 0.1, 0.2);
+    let (hx, hy) = (0.1 / 4.0, 0.2 / 5.0);
+    for j in 1..5 {
+        for i in 1..4 {
+            let n = m.node(i, j);
+            let s = ((7 * i + 3 * j) as f64).sin();
+            let c = ((5 * i + 11 * j) as f64).cos();
+            m.nodes[n][0] += 0.3 * hx * s;
+            m.nodes[n][1] += 0.3 * hy * c;
+        }
+    }
+    let mut fem = solver::Fem::with_mesh(&sc, m).unwrap();
+    let nd = fem.mesh.n_dofs();
+    let boundary: Vec<usize> = (0..fem.mesh.n_nodes())
+        .filter(|&n| {
+            let (i, j) = (n % 5, n / 5);
+            i == 0 || i == 4 || j == 0 || j == 5
+        })
+        .collect();
+    fem.fixed = boundary.iter().flat_map(|&n| [2 * n, 2 * n + 1]).collect();
+    fem.fixed.sort();
+    fem.is_fixed = vec![false; nd];
+    for &d in &fem.fixed {
+        fem.is_fixed[d] = true;
+    }
+    let field = |x: f64, y: f64| [1e-5 + 2e-3 * x - 1e-3 * y, -2e-5 + 5e-4 * x - 3e-3 * y];
+    let exact: Vec<f64> = (0..fem.mesh.n_nodes())
+        .flat_map(|n| field(fem.mesh.nodes[n][0], fem.mesh.nodes[n][1]))
+        .collect();
+    let eps = [2e-3, -3e-3, -1e-3 + 5e-4];
+    let ngp = fem.n_gps();
+    let mut mat = plugin(&sc, ngp);
+    let mut out = BatchOut::new(ngp);
+    mat.update_batch(&vec![[0.0; 3]; ngp], &mut out).unwrap();
+    mat.revert().unwrap();
+    let s0 = out.stress.clone();
+    let k = fem.stiffness(&out.tangent);
+    let fi0 = fem.internal_force(&s0);
+    let r: Vec<f64> = (0..nd)
+        .map(|d| if fem.is_fixed[d] { 0.0 } else { -fi0[d] })
+        .collect();
+    let u = fem.solve_constrained(k, &r, &exact).unwrap();
+    let umax = exact.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    for d in 0..nd {
+        assert!(
+            (u[d] - exact[d]).abs() < 1e-12 * umax,
+            "dof {d}: {} vs {}",
+            u[d],
+            exact[d]
+        );
+    }
+    let de = fem.gp_strains(&u);
+    for e in &de {
+        for i in 0..3 {
+            assert!(
+                (e[i] - eps[i]).abs() < 1e-12 * 3e-3,
+                "strain {e:?} vs {eps:?}"
+            );
+        }
+    }
+    mat.update_batch(&de, &mut out).unwrap();
+    let s_ref = out.stress[0];
+    for s in &out.stress {
+        for i in 0..3 {
+            assert!(
+                (s[i] - s_ref[i]).abs() < 1e-9 * 3e5,
+                "stress {s:?} vs {s_ref:?}"
+            );
+        }
+    }
+    let fi = fem.internal_force(&out.stress);
+    let fscale = fi.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    for d in 0..nd {
+        if !fem.is_fixed[d] {
+            assert!(
+                fi[d].abs() < 1e-12 * fscale,
+                "interior residual {:e} at dof {d}",
+                fi[d]
+            );
+        }
+    }
+}
+
+/// Linear elasticity: the homogeneous plane-strain solution with constant lateral stress.
+#[test]
+fn elastic_biaxial_matches_the_analytic_solution() {
+    let text = preset("elastic");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    let o = opts("elastic");
+    let r = run::run(&text, &o).unwrap();
+    let (e, nu, p0) = (1.0e8, 0.3, 3.0e5);
+    let ea = sc.loading.axial_strain;
+    assert!((r.state.axial_strain - ea).abs() < 1e-15);
+    let syy = -p0 - e * ea / (1.0 - nu * nu);
+    let exx = nu / (1.0 - nu) * ea; // lateral extension (tension positive)
+    for s in &r.state.stress {
+        assert!(
+            (s[0] + p0).abs() < 1e-9 * p0,
+            "lateral stress {} must equal the confinement",
+            s[0]
+        );
+        assert!(
+            (s[1] - syy).abs() < 1e-9 * p0,
+            "axial stress {} vs {syy}",
+            s[1]
+        );
+        assert!(s[2].abs() < 1e-9 * p0);
+    }
+    let m = mesh::Mesh::new(sc.mesh.nx, sc.mesh.ny, sc.mesh.width, sc.mesh.height);
+    for (n, x) in m.nodes.iter().enumerate() {
+        let ux = exx * (x[0] - 0.5 * sc.mesh.width);
+        let uy = -ea * x[1];
+        assert!((r.state.u[2 * n] - ux).abs() < 1e-12, "ux at node {n}");
+        assert!((r.state.u[2 * n + 1] - uy).abs() < 1e-12, "uy at node {n}");
+    }
+    let last = r.rows.last().unwrap();
+    let f = sc.mesh.width * (p0 + e * ea / (1.0 - nu * nu));
+    assert!((last.platen_force - f).abs() < 1e-9 * f);
+    assert!((last.bottom_force - f).abs() < 1e-9 * f);
+    assert!((last.volumetric_strain - (ea - exx)).abs() < 1e-12);
+    assert!((last.deviatoric_stress - 0.5 * e * ea / (1.0 - nu * nu)).abs() < 1e-9 * p0);
+    // a linear problem converges in one Newton iteration per increment
+    assert!(
+        r.rows[1..].iter().all(|w| w.iterations == 1),
+        "{:?}",
+        r.rows.iter().map(|w| w.iterations).collect::<Vec<_>>()
+    );
+    // outputs exist and the summary has the documented keys
+    for f in [
+        "curve.csv",
+        "summary.json",
+        "biaxial.pvd",
+        "biaxial_00005.vtu",
+        "load_curve.png",
+        "eps_q_final.png",
+    ] {
+        assert!(o.out.join(f).exists(), "{f} missing");
+    }
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(o.out.join("summary.json")).unwrap())
+            .unwrap();
+    for k in [
+        "axial_strain_final",
+        "peak_deviatoric_stress",
+        "axial_strain_at_peak",
+        "localization_onset_axial_strain",
+        "band_angle_deg",
+        "increments",
+        "newton_iterations",
+        "cutbacks",
+        "rve_updates",
+        "dem_steps",
+        "wall_s",
+        "library",
+    ] {
+        assert!(j.get(k).is_some(), "summary lacks {k}");
+    }
+    assert!(
+        j["localization_onset_axial_strain"].is_null(),
+        "no localization in a homogeneous elastic sample"
+    );
+    // the host's own elasticity gives the same field
+    let b = run::builtin_elastic(&sc).unwrap();
+    let o2 = opts("elastic-builtin");
+    let r2 = run::run_with(&text, &sc, &o2, b).unwrap();
+    for d in 0..r.state.u.len() {
+        assert!((r.state.u[d] - r2.state.u[d]).abs() < 1e-13);
+    }
+}
+
+fn ratio_pairs(h: &[f64], tol_floor: f64) -> Vec<f64> {
+    h.windows(2)
+        .filter(|w| w[0] < 1e-2 && w[1] > tol_floor)
+        .map(|w| w[1].ln() / w[0].ln())
+        .collect()
+}
+
+/// Drucker–Prager (non-associative, rough platens) with the consistent tangent: Newton converges
+/// quadratically, log r_{k+1} / log r_k ≈ 2 once in the asymptotic range.
+#[test]
+fn drucker_prager_newton_converges_quadratically() {
+    let text = preset("drucker-prager");
+    let r = run::run(&text, &opts("dp")).unwrap();
+    let mut ratios = Vec::new();
+    for (k, h) in r.residual_histories.iter().enumerate() {
+        println!(
+            "increment {}: residuals {:?}",
+            k + 1,
+            h.iter().map(|x| format!("{x:.3e}")).collect::<Vec<_>>()
+        );
+        assert!(*h.last().unwrap() < 1e-10);
+        assert!(h.len() <= 6, "too many iterations: {h:?}");
+        ratios.extend(ratio_pairs(h, 1e-13));
+    }
+    println!("log ratios: {ratios:?}");
+    assert!(
+        ratios.len() >= 5,
+        "too few asymptotic pairs to judge: {ratios:?}"
+    );
+    for q in &ratios {
+        assert!(
+            *q > 1.6,
+            "convergence rate {q} is not quadratic: {ratios:?}"
+        );
+    }
+    let plastic = r.state_names.iter().position(|n| n == "plastic").unwrap();
+    let n_plastic = r.states.iter().filter(|s| s[plastic] > 0.5).count();
+    assert!(n_plastic > 0, "the test must reach plasticity");
+    // with the elastic tangent the same problem converges only linearly: more iterations
+    let text_el = set(&text, "tangent", "\"elastic\"");
+    let text_el = set(&text_el, "max_iterations", "200");
+    let r_el = run::run(&text_el, &opts("dp-elastic")).unwrap();
+    let its: usize = r.rows.iter().map(|w| w.iterations).sum();
+    let its_el: usize = r_el.rows.iter().map(|w| w.iterations).sum();
+    assert!(
+        its_el > 2 * its,
+        "elastic tangent {its_el} vs consistent {its} iterations"
+    );
+}
+
+/// A forced non-convergence: the first attempt is computed, reverted, and the run continues with
+/// half the increment; it must equal bit for bit a run that used that increment from the start.
+#[test]
+fn cutback_reverts_and_equals_the_smaller_step_run() {
+    let base = set(&preset("drucker-prager"), "save_every", "100");
+    let base = base.replace("[solver]\n", "[solver]\ngrow_after = 1000\n");
+    let a_text = base.replace("[solver]\n", "[solver]\nforce_cutbacks = 1\n");
+    let b_text = set(&base, "increment", "0.001");
+    let a = run::run(&a_text, &opts("cut-a")).unwrap();
+    let b = run::run(&b_text, &opts("cut-b")).unwrap();
+    assert_eq!(a.state.cutbacks, 1);
+    assert_eq!(b.state.cutbacks, 0);
+    assert_eq!(a.state.increments, b.state.increments);
+    assert_eq!(a.rows[1].cutbacks, 1);
+    for d in 0..a.state.u.len() {
+        assert_eq!(a.state.u[d].to_bits(), b.state.u[d].to_bits(), "dof {d}");
+    }
+    for k in 0..a.state.stress.len() {
+        assert_eq!(a.state.stress[k], b.state.stress[k]);
+    }
+}
+
+/// A backend that asks for smaller steps (step_ratio = 0.5) whenever a strain increment exceeds
+/// a limit, and counts reverts: the solver must cut back, revert, and stay exact.
+struct Fussy {
+    inner: backend::BuiltinElastic,
+    limit: f64,
+    reverts: std::rc::Rc<std::cell::Cell<usize>>,
+    max_seen_accepted: std::rc::Rc<std::cell::Cell<f64>>,
+    last_max: f64,
+}
+
+impl MaterialBackend for Fussy {
+    fn describe(&self) -> String {
+        "fussy elastic".into()
+    }
+    fn n_points(&self) -> usize {
+        self.inner.n_points()
+    }
+    fn state_names(&self) -> Vec<String> {
+        self.inner.state_names()
+    }
+    fn update_batch(&mut self, d: &[[f64; 3]], out: &mut BatchOut) -> Result<(), MatError> {
+        self.inner.update_batch(d, out)?;
+        self.last_max = d
+            .iter()
+            .flat_map(|e| e.iter())
+            .fold(0.0f64, |a, x| a.max(x.abs()));
+        if self.last_max > self.limit {
+            out.step_ratio.iter_mut().for_each(|r| *r = 0.5);
+        }
+        Ok(())
+    }
+    fn commit(&mut self) -> Result<(), MatError> {
+        self.max_seen_accepted
+            .set(self.max_seen_accepted.get().max(self.last_max));
+        self.inner.commit()
+    }
+    fn revert(&mut self) -> Result<(), MatError> {
+        self.reverts.set(self.reverts.get() + 1);
+        self.inner.revert()
+    }
+    fn states(&self) -> Result<Vec<Vec<f64>>, MatError> {
+        self.inner.states()
+    }
+    fn save(&self) -> Result<Vec<Vec<u8>>, MatError> {
+        self.inner.save()
+    }
+    fn load(&mut self, b: &[Vec<u8>]) -> Result<(), MatError> {
+        self.inner.load(b)
+    }
+    fn particles(&self, i: usize) -> Result<Vec<[f64; 3]>, MatError> {
+        self.inner.particles(i)
+    }
+    fn contacts(&self, i: usize) -> Result<Vec<[f64; 5]>, MatError> {
+        self.inner.contacts(i)
+    }
+}
+
+#[test]
+fn step_ratio_below_one_cuts_back() {
+    let text = preset("elastic");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    let reverts = std::rc::Rc::new(std::cell::Cell::new(0));
+    let seen = std::rc::Rc::new(std::cell::Cell::new(0.0));
+    let b = Box::new(Fussy {
+        inner: backend::BuiltinElastic::new(
+            4 * sc.mesh.nx * sc.mesh.ny,
+            1e8,
+            0.3,
+            [-3e5, -3e5, 0.0],
+        ),
+        limit: 1.5e-3,
+        reverts: reverts.clone(),
+        max_seen_accepted: seen.clone(),
+        last_max: 0.0,
+    });
+    let r = run::run_with(&text, &sc, &opts("fussy"), b).unwrap();
+    assert!(r.state.cutbacks > 0);
+    // Solver::new reverts once after the initial zero update; every cut-back reverts once more
+    assert_eq!(reverts.get(), 1 + r.state.cutbacks);
+    assert!(
+        seen.get() <= 1.5e-3,
+        "an increment the material refused was committed: {}",
+        seen.get()
+    );
+    assert!((r.state.axial_strain - sc.loading.axial_strain).abs() < 1e-15);
+    let q = r.rows.last().unwrap().deviatoric_stress;
+    let q_exact = 0.5 * 1e8 * 0.01 / (1.0 - 0.09);
+    assert!((q - q_exact).abs() < 1e-9 * q_exact);
+}
+
+fn assert_same_run(a: &run::RunResult, b: &run::RunResult) {
+    assert_eq!(a.rows.len(), b.rows.len());
+    for (x, y) in a.rows.iter().zip(&b.rows) {
+        assert_eq!(x.axial_strain.to_bits(), y.axial_strain.to_bits());
+        assert_eq!(x.deviatoric_stress.to_bits(), y.deviatoric_stress.to_bits());
+        assert_eq!(x.volumetric_strain.to_bits(), y.volumetric_strain.to_bits());
+        assert_eq!(x.platen_force.to_bits(), y.platen_force.to_bits());
+        assert_eq!(x.iterations, y.iterations);
+        assert_eq!(x.dem_steps.to_bits(), y.dem_steps.to_bits());
+        assert_eq!(x.residual_history, y.residual_history);
+    }
+    for d in 0..a.state.u.len() {
+        assert_eq!(a.state.u[d].to_bits(), b.state.u[d].to_bits(), "dof {d}");
+    }
+    assert_eq!(a.state.stress, b.state.stress);
+    assert_eq!(a.states, b.states);
+    for k in [
+        "increments",
+        "newton_iterations",
+        "cutbacks",
+        "rve_updates",
+        "dem_steps",
+        "peak_deviatoric_stress",
+        "localization_onset_axial_strain",
+        "band_angle_deg",
+    ] {
+        assert_eq!(a.summary[k], b.summary[k], "summary {k}");
+    }
+}
+
+/// Interrupted after a saved increment and resumed: identical to the uninterrupted run.
+fn resume_is_identical(preset_name: &str, stop: usize) {
+    let text = set(&preset(preset_name), "save_every", "2");
+    let full = run::run(&text, &opts(&format!("{preset_name}-full"))).unwrap();
+    let mut o = opts(&format!("{preset_name}-resumed"));
+    o.stop_after = Some(stop);
+    let part = run::run(&text, &o).unwrap();
+    assert_eq!(part.summary["status"], "stopped");
+    assert_eq!(part.state.increments, stop);
+    o.stop_after = None;
+    o.resume = true;
+    let resumed = run::run(&text, &o).unwrap();
+    assert_eq!(resumed.summary["resumed"], true);
+    assert_same_run(&full, &resumed);
+    // a checkpoint of another scene is refused
+    let other = set(&text, "axial_strain", "0.03");
+    assert!(run::run(&other, &o).is_err());
+}
+
+#[test]
+fn resume_is_identical_elastic() {
+    resume_is_identical("elastic", 3);
+}
+
+#[test]
+fn resume_is_identical_drucker_prager() {
+    resume_is_identical("drucker-prager", 5);
+}
