@@ -58,6 +58,12 @@ impl Band {
     }
     /// Factorize in place and solve `A x = rhs` (rhs overwritten by x).
     pub fn solve(mut self, rhs: &mut [f64]) -> Result<(), String> {
+        self.factor()?;
+        self.solve_factored(rhs)
+    }
+
+    /// LU factorization in place (unit lower triangle below the diagonal, U on and above).
+    pub fn factor(&mut self) -> Result<(), String> {
         let (n, b) = (self.n, self.b);
         for k in 0..n {
             let p = self.a[self.idx(k, k)];
@@ -68,16 +74,30 @@ impl Band {
             for i in (k + 1)..hi {
                 let ik = self.idx(i, k);
                 let l = self.a[ik] / p;
+                self.a[ik] = l;
                 if l == 0.0 {
                     continue;
                 }
-                self.a[ik] = l;
                 for j in (k + 1)..hi {
                     let kj = self.a[self.idx(k, j)];
                     let ij = self.idx(i, j);
                     self.a[ij] -= l * kj;
                 }
-                rhs[i] -= l * rhs[k];
+            }
+        }
+        Ok(())
+    }
+
+    /// Solve with a matrix factorized by [`Band::factor`].
+    pub fn solve_factored(&self, rhs: &mut [f64]) -> Result<(), String> {
+        let (n, b) = (self.n, self.b);
+        for k in 0..n {
+            let hi = (k + b + 1).min(n);
+            let rk = rhs[k];
+            if rk != 0.0 {
+                for i in (k + 1)..hi {
+                    rhs[i] -= self.a[self.idx(i, k)] * rk;
+                }
             }
         }
         for k in (0..n).rev() {

@@ -67,6 +67,19 @@ fn default_min_increment() -> f64 {
     1e-7
 }
 
+/// Iteration scheme within an increment.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// Newton–Raphson: the stiffness is reassembled from the latest material tangents at
+    /// every iteration (the paper's scheme with the elastic estimate).
+    #[default]
+    Newton,
+    /// Quasi-Newton: the stiffness of the first iteration (committed tangents) is factorized once
+    /// per increment and improved by Broyden rank-one updates; restarted after a line search.
+    Broyden,
+}
+
 /// Newton–Raphson settings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -75,6 +88,9 @@ pub struct SolverScene {
     /// "consistent" or "secant". When given, it overrides `material.tangent`.
     #[serde(default)]
     pub tangent: Option<String>,
+    /// "newton" (default) or "broyden".
+    #[serde(default)]
+    pub method: Method,
     /// Convergence when ‖r_free‖ / ‖[f_ext, reactions]‖ < tolerance.
     #[serde(default = "default_tol")]
     pub tolerance: f64,

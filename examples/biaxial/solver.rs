@@ -18,7 +18,7 @@ use crate::backend::{BatchOut, MatError, MaterialBackend};
 use crate::linalg::Band;
 use crate::mesh::Mesh;
 use crate::q1::{self, GaussData};
-use crate::scene::{Platens, Scene, SolverScene};
+use crate::scene::{Method, Platens, Scene, SolverScene};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
@@ -166,12 +166,18 @@ impl Fem {
     }
 
     /// Solve `K δ = r` on the free dofs with `δ = val[c]` on constrained dof `c`.
-    pub fn solve_constrained(
+    pub fn solve_constrained(&self, k: Band, r: &[f64], val: &[f64]) -> Result<Vec<f64>, String> {
+        Ok(self.factor_constrained(k, r, val)?.1)
+    }
+
+    /// Eliminate the constraints (`δ_c = val[c]`), factorize, solve; returns the factorization
+    /// (reusable by [`Fem::solve_free`]) and the solution.
+    pub fn factor_constrained(
         &self,
         mut k: Band,
         r: &[f64],
         val: &[f64],
-    ) -> Result<Vec<f64>, String> {
+    ) -> Result<(Band, Vec<f64>), String> {
         let nd = self.mesh.n_dofs();
         let mut rhs = r.to_vec();
         let scale = (0..nd)
@@ -191,7 +197,18 @@ impl Fem {
             k.set(c, c, scale);
             rhs[c] = scale * v;
         }
-        k.solve(&mut rhs)?;
+        k.factor()?;
+        k.solve_factored(&mut rhs)?;
+        Ok((k, rhs))
+    }
+
+    /// `δ = K⁻¹ r` on the free dofs, `δ_c = 0`, with a factorization from [`Fem::factor_constrained`].
+    pub fn solve_free(&self, lu: &Band, r: &[f64]) -> Result<Vec<f64>, String> {
+        let mut rhs = r.to_vec();
+        for &c in &self.fixed {
+            rhs[c] = 0.0;
+        }
+        lu.solve_factored(&mut rhs)?;
         Ok(rhs)
     }
 
@@ -207,6 +224,10 @@ impl Fem {
         }
         s / a
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
 /// Euclidean norm.
@@ -424,13 +445,51 @@ impl<'a> Solver<'a> {
         let mut dem_steps = 0.0;
         let mut best: Option<Eval> = None;
         let m0 = self.material_time;
+        let broyden = self.cfg.method == Method::Broyden;
+        let mut lu: Option<Band> = None;
+        // Broyden steps taken since the last restart (full steps only)
+        let mut hist: Vec<Vec<f64>> = Vec::new();
         for it in 1..=self.cfg.max_iterations {
-            let k = fem.stiffness(&tangent);
-            let val: Vec<f64> = (0..nd).map(|d| target[d] - du[d]).collect();
-            let delta = match fem.solve_constrained(k, &r, &val) {
-                Ok(x) => x,
-                Err(e) => return Ok(Attempt::Cut(self.cfg.cutback_factor, e)),
+            let delta = match (&lu, broyden && it > 1) {
+                (Some(f), true) => {
+                    // Kelley's product form of Broyden's good method:
+                    // H_{n+1} = (I + s_{n+1} s_nᵀ / |s_n|²) H_n, only K₀ solves needed
+                    let mut z = match fem.solve_free(f, &r) {
+                        Ok(x) => x,
+                        Err(e) => return Ok(Attempt::Cut(self.cfg.cutback_factor, e)),
+                    };
+                    for j in 0..hist.len().saturating_sub(1) {
+                        let c = dot(&hist[j], &z) / dot(&hist[j], &hist[j]);
+                        for (zd, sd) in z.iter_mut().zip(&hist[j + 1]) {
+                            *zd += c * sd;
+                        }
+                    }
+                    if let Some(sn) = hist.last() {
+                        let den = 1.0 - dot(sn, &z) / dot(sn, sn);
+                        if den.abs() < 1e-2 || hist.len() >= 30 {
+                            hist.clear();
+                            z = fem.solve_free(f, &r).map_err(|e| e.to_string())?;
+                        } else {
+                            z.iter_mut().for_each(|x| *x /= den);
+                        }
+                    }
+                    z
+                }
+                _ => {
+                    let k = fem.stiffness(&tangent);
+                    let val: Vec<f64> = (0..nd).map(|d| target[d] - du[d]).collect();
+                    match fem.factor_constrained(k, &r, &val) {
+                        Ok((f, x)) => {
+                            if broyden {
+                                lu = Some(f);
+                            }
+                            x
+                        }
+                        Err(e) => return Ok(Attempt::Cut(self.cfg.cutback_factor, e)),
+                    }
+                }
             };
+            let mut full_step = true;
             let trial = |a: f64| -> Vec<f64> { (0..nd).map(|d| du[d] + a * delta[d]).collect() };
             let mut ev = match self.evaluate(trial(1.0)) {
                 Ok(e) => e,
@@ -479,6 +538,14 @@ impl<'a> Solver<'a> {
                     dem_steps += kept.dem_steps;
                 }
                 ev = kept;
+                full_step = kept_alpha == 1.0;
+            }
+            if broyden && it > 1 {
+                if full_step {
+                    hist.push(delta.clone());
+                } else {
+                    hist.clear();
+                }
             }
             residuals.push(ev.norm);
             if self.verbose {
