@@ -56,7 +56,8 @@ impl Band {
             .map(|i| self.row_range(i).map(|j| self.get(i, j) * x[j]).sum())
             .collect()
     }
-    /// Factorize in place and solve `A x = rhs` (rhs overwritten by x).
+    /// Factorize in place and solve `A x = rhs` (rhs overwritten by x; used by the tests).
+    #[allow(dead_code)]
     pub fn solve(mut self, rhs: &mut [f64]) -> Result<(), String> {
         self.factor()?;
         self.solve_factored(rhs)

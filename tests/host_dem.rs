@@ -1,0 +1,329 @@
+//! The multiscale (FEM×DEM) biaxial host on the quick preset (2 × 4 mesh, 32 identical
+//! 150-disc RVEs, through the C ABI): convergence, equilibrium of the platen force with the
+//! integrated stress, the confining pressure, left–right symmetry before localization, dense-sand
+//! behaviour, and bit-exact checkpoint/resume. Seconds of CPU time.
+#![allow(
+    dead_code,
+    clippy::needless_range_loop,
+    clippy::neg_cmp_op_on_partial_ord
+)]
+
+#[path = "../examples/biaxial/analysis.rs"]
+mod analysis;
+#[path = "../examples/biaxial/backend.rs"]
+mod backend;
+#[path = "../examples/biaxial/checkpoint.rs"]
+mod checkpoint;
+#[path = "../examples/biaxial/ffi.rs"]
+mod ffi;
+#[path = "../examples/biaxial/figures.rs"]
+mod figures;
+#[path = "../examples/biaxial/linalg.rs"]
+mod linalg;
+#[path = "../examples/biaxial/mesh.rs"]
+mod mesh;
+#[path = "../examples/biaxial/output.rs"]
+mod output;
+#[path = "../examples/biaxial/plot.rs"]
+mod plot;
+#[path = "../examples/biaxial/q1.rs"]
+mod q1;
+#[path = "../examples/biaxial/run.rs"]
+mod run;
+#[path = "../examples/biaxial/scene.rs"]
+mod scene;
+#[path = "../examples/biaxial/solver.rs"]
+mod solver;
+
+use std::path::PathBuf;
+
+/// The cdylib built with this test: `target/<profile>/libgrainmat.so` (the test binary lives in
+/// `target/<profile>/deps/`), or `$GRAINMAT_LIB`.
+fn lib_path() -> PathBuf {
+    if let Ok(p) = std::env::var("GRAINMAT_LIB") {
+        return PathBuf::from(p);
+    }
+    let exe = std::env::current_exe().unwrap();
+    let p = exe
+        .parent()
+        .unwrap()
+        .parent()
+        .unwrap()
+        .join("libgrainmat.so");
+    assert!(
+        p.exists(),
+        "{} not found: run `cargo test --release` (it builds the cdylib) or set GRAINMAT_LIB",
+        p.display()
+    );
+    p
+}
+
+fn tmp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("grainmat-host-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn opts(name: &str) -> run::Options {
+    run::Options {
+        out: tmp_dir(name),
+        lib: Some(lib_path()),
+        quiet: true,
+        ..Default::default()
+    }
+}
+
+fn preset(name: &str) -> String {
+    scene::preset(name).unwrap().to_string()
+}
+
+/// Replace `key = ...` (first occurrence at the start of a line) in a TOML text.
+fn set(text: &str, key: &str, value: &str) -> String {
+    let mut done = false;
+    let out: Vec<String> = text
+        .lines()
+        .map(|l| {
+            if !done && l.trim_start().starts_with(&format!("{key} ")) {
+                done = true;
+                format!("{key} = {value}")
+            } else {
+                l.to_string()
+            }
+        })
+        .collect();
+    assert!(done, "key {key} not in the scene");
+    out.join("\n") + "\n"
+}
+
+fn plugin(scene: &scene::Scene, n: usize) -> ffi::Plugin {
+    let lib = ffi::Library::open(&lib_path()).expect("load libgrainmat");
+    ffi::Plugin::new(lib, &scene.material_text(), n).expect("model")
+}
+
+fn quick(axial: &str) -> String {
+    let t = set(&preset("quick"), "axial_strain", axial);
+    set(&t, "save_every", "1")
+}
+
+/// Mirror of Gauss point `k` about the vertical centre line.
+fn mirror_gp(m: &mesh::Mesh, k: usize) -> usize {
+    let (e, g) = (k / 4, k % 4);
+    let (i, j) = (e % m.nx, e / m.nx);
+    let em = j * m.nx + (m.nx - 1 - i);
+    let gm = [1, 0, 3, 2][g];
+    4 * em + gm
+}
+
+#[test]
+fn quick_multiscale_physics_and_resume() {
+    let text = quick("0.004");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    let o = opts("dem-full");
+    let r = run::run(&text, &o).unwrap();
+    let p0 = sc.boundary.confining_pressure;
+    let tol = sc.solver.tolerance;
+    let m = mesh::Mesh::new(sc.mesh.nx, sc.mesh.ny, sc.mesh.width, sc.mesh.height);
+    println!(
+        "summary: {}",
+        serde_json::to_string_pretty(&r.summary).unwrap()
+    );
+
+    // converged within the iteration limit, every increment
+    assert_eq!(r.summary["status"], "completed");
+    assert_eq!(r.state.accepted_unconverged, 0);
+    for w in &r.rows[1..] {
+        assert!(
+            w.residual < tol,
+            "increment {} residual {}",
+            w.increment,
+            w.residual
+        );
+        assert!(w.iterations <= sc.solver.max_iterations);
+        assert!(w.dem_steps > 0.0, "the RVEs must have run DEM steps");
+    }
+    let total_steps: f64 = r.rows.iter().map(|w| w.dem_steps).sum();
+    assert_eq!(total_steps, r.state.dem_steps);
+
+    // the initial state: identical RVEs at the confinement, in equilibrium
+    let init = &r.rows[0];
+    assert!(init.residual < 1e-2, "initial residual {}", init.residual);
+    assert!((init.mean_gp_lateral_stress - p0).abs() < 0.02 * p0);
+
+    // platen force = integrated boundary stress (F = W · mean(-σyy), equilibrium identity),
+    // and both platens carry the same force
+    for w in &r.rows[1..] {
+        let f_int = sc.mesh.width * w.mean_gp_axial_stress;
+        let rel = (w.platen_force - f_int).abs() / w.platen_force;
+        assert!(
+            rel < 10.0 * tol,
+            "increment {}: platen {} vs integrated stress {} ({rel:e})",
+            w.increment,
+            w.platen_force,
+            f_int
+        );
+        assert!((w.platen_force - w.bottom_force).abs() < 10.0 * tol * w.platen_force);
+        // the confinement: mean lateral stress over the sample equals the applied pressure
+        let rel_c = (w.mean_gp_lateral_stress - p0).abs() / p0;
+        assert!(
+            rel_c < 10.0 * tol,
+            "increment {}: mean lateral stress {} vs {p0}",
+            w.increment,
+            w.mean_gp_lateral_stress
+        );
+    }
+    // at the lateral edges themselves: the Gauss points of the outer element columns
+    let edge: Vec<usize> = (0..m.elems.len())
+        .filter(|e| e % m.nx == 0 || e % m.nx == m.nx - 1)
+        .flat_map(|e| 4 * e..4 * e + 4)
+        .collect();
+    let sxx = edge.iter().map(|&k| -r.state.stress[k][0]).sum::<f64>() / edge.len() as f64;
+    assert!(
+        (sxx - p0).abs() < 0.05 * p0,
+        "lateral stress at the edges {sxx} vs {p0}"
+    );
+    // loading happened: the sample carries a deviator well above the DEM noise
+    let last = r.rows.last().unwrap();
+    assert!(
+        last.deviatoric_stress > 0.1 * p0,
+        "q = {}",
+        last.deviatoric_stress
+    );
+
+    // left-right symmetry before localization. The smooth platens leave the top free to slide,
+    // and a finite packing is not mirror-symmetric (its Eq. 9 tangent couples σxy to εxx, εyy),
+    // so identical RVEs may shear the whole sample homogeneously: each row translates by
+    // γ·y. Relative to that row translation the field must be mirror-symmetric, and the
+    // homogeneous shear must be small next to the axial strain.
+    assert!(m.nx % 2 == 0);
+    let umax = r.state.u.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    let ctr = |j: usize| r.state.u[2 * m.node(m.nx / 2, j)];
+    let gamma = ctr(m.ny) / sc.mesh.height;
+    let mut asym: f64 = 0.0;
+    let mut shear_dev: f64 = 0.0;
+    for j in 0..=m.ny {
+        let c = ctr(j);
+        shear_dev = shear_dev.max((c - gamma * m.nodes[m.node(0, j)][1]).abs());
+        for i in 0..=m.nx {
+            let (a, b) = (m.node(i, j), m.node(m.nx - i, j));
+            asym = asym.max((r.state.u[2 * a] - c + r.state.u[2 * b] - c).abs());
+            asym = asym.max((r.state.u[2 * a + 1] - r.state.u[2 * b + 1]).abs());
+        }
+    }
+    let ea = r.state.axial_strain;
+    println!("homogeneous shear of the sample γ = {gamma:.3e} (axial strain {ea:.3e}), deviation from uniform shear {shear_dev:.3e} m");
+    assert!(
+        gamma.abs() < 0.1 * ea,
+        "sample shear {gamma:e} vs axial strain {ea:e}"
+    );
+    assert!(
+        shear_dev < 1e-2 * umax,
+        "row translations are not a uniform shear: {shear_dev:e}"
+    );
+    let mut asym_s: f64 = 0.0;
+    for k in 0..r.state.stress.len() {
+        let (s, t) = (r.state.stress[k], r.state.stress[mirror_gp(&m, k)]);
+        asym_s = asym_s
+            .max((s[0] - t[0]).abs())
+            .max((s[1] - t[1]).abs())
+            .max((s[2] + t[2]).abs());
+    }
+    println!(
+        "asymmetry: displacement {:.3e} of max {umax:.3e}; stress {asym_s:.3e} Pa",
+        asym
+    );
+    assert!(umax > 1e-4);
+    assert!(
+        asym < 1e-2 * umax,
+        "displacement asymmetry {asym:e} vs {umax:e}"
+    );
+    assert!(asym_s < 0.02 * p0, "stress asymmetry {asym_s:e} Pa");
+    let cov = r.rows.iter().map(|w| w.cov_deq).fold(0.0, f64::max);
+    assert!(
+        r.summary["localization_onset_axial_strain"].is_null(),
+        "no onset expected this early (max CoV {cov})"
+    );
+
+    // the outputs a user looks at
+    for f in [
+        "curve.csv",
+        "summary.json",
+        "biaxial.pvd",
+        "load_curve.png",
+        "eps_q_final.png",
+        "fa_final.png",
+        "force_network.png",
+    ] {
+        assert!(o.out.join(f).exists(), "{f} missing");
+    }
+    let vtu = std::fs::read_to_string(o.out.join("biaxial_00004.vtu")).unwrap();
+    for field in [
+        "displacement",
+        "eps_q",
+        "stress_xx_yy_xy",
+        "\"p\"",
+        "\"q\"",
+        "state_void_ratio",
+        "state_Fa",
+    ] {
+        assert!(vtu.contains(field), "vtu lacks {field}");
+    }
+
+    // interrupted after increment 2 and resumed: bit for bit the same run
+    let mut o2 = opts("dem-resumed");
+    o2.stop_after = Some(2);
+    run::run(&text, &o2).unwrap();
+    o2.stop_after = None;
+    o2.resume = true;
+    let r2 = run::run(&text, &o2).unwrap();
+    assert_eq!(r.rows.len(), r2.rows.len());
+    for (x, y) in r.rows.iter().zip(&r2.rows) {
+        assert_eq!(
+            x.platen_force.to_bits(),
+            y.platen_force.to_bits(),
+            "increment {}",
+            x.increment
+        );
+        assert_eq!(x.residual_history, y.residual_history);
+        assert_eq!(x.dem_steps.to_bits(), y.dem_steps.to_bits());
+    }
+    for d in 0..r.state.u.len() {
+        assert_eq!(r.state.u[d].to_bits(), r2.state.u[d].to_bits(), "dof {d}");
+    }
+    assert_eq!(r.states, r2.states, "RVE internal variables after resume");
+}
+
+/// The quick preset to 1 %: dense-sand response (a mobilized friction in the granular range and
+/// dilatancy: the volumetric strain turns from contraction to dilation).
+#[test]
+fn quick_multiscale_dense_sand_response() {
+    let text = set(&preset("quick"), "save_every", "100");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    let r = run::run(&text, &opts("dem-sand")).unwrap();
+    assert_eq!(r.summary["status"], "completed");
+    let p0 = sc.boundary.confining_pressure;
+    let qmax = r
+        .rows
+        .iter()
+        .map(|w| w.deviatoric_stress)
+        .fold(0.0, f64::max);
+    let sin_phi = qmax / (p0 + qmax);
+    println!("peak q {qmax:.4e} Pa, mobilized sin(phi) {sin_phi:.3}");
+    assert!(
+        (0.2..0.8).contains(&sin_phi),
+        "mobilized friction sin(phi) = {sin_phi}"
+    );
+    let ev: Vec<f64> = r.rows.iter().map(|w| w.volumetric_strain).collect();
+    let (kmax, evmax) = ev
+        .iter()
+        .enumerate()
+        .fold((0, f64::MIN), |a, (k, &v)| if v > a.1 { (k, v) } else { a });
+    println!("volumetric strain {ev:?}");
+    assert!(
+        kmax > 0 && kmax < ev.len() - 1,
+        "no contraction-dilation transition: {ev:?}"
+    );
+    assert!(
+        ev.last().unwrap() < &(evmax - 1e-5),
+        "no dilation after the maximum compaction: {ev:?}"
+    );
+}
