@@ -89,8 +89,8 @@ pub fn abi_compatible(lib: u32, expected: u32) -> bool {
 }
 
 /// Where the library is looked for: `--lib PATH`, else `$GRAINMAT_LIB`, else
-/// `<repo>/target/release/libgrainmat.so`, else `libgrainmat.so` next to the directory of this
-/// executable (`target/<profile>/examples/..`).
+/// `<repo>/target/release/libgrainmat.so`, else `libgrainmat.so` in the profile directory of this
+/// executable (`target/<profile>/examples/../`, then its `deps/`, where cargo also puts the cdylib).
 pub fn resolve_library(cli: Option<&Path>) -> PathBuf {
     if let Some(p) = cli {
         return p.to_path_buf();
@@ -106,9 +106,10 @@ pub fn resolve_library(cli: Option<&Path>) -> PathBuf {
     }
     if let Ok(exe) = std::env::current_exe() {
         if let Some(dir) = exe.parent().and_then(|d| d.parent()) {
-            let p = dir.join("libgrainmat.so");
-            if p.exists() {
-                return p;
+            for p in [dir.join("libgrainmat.so"), dir.join("deps/libgrainmat.so")] {
+                if p.exists() {
+                    return p;
+                }
             }
         }
     }

@@ -104,8 +104,10 @@ pub fn contour(
     let (cw, ch) = (560usize, 820usize);
     let mut c = Canvas::new(cw, ch);
     let nv = nodal_values(fem, gp);
+    // colour range over the Gauss-point and the extrapolated nodal values: nothing saturates
     let (lo, hi) = gp
         .iter()
+        .chain(nv.iter())
         .fold((f64::MAX, f64::MIN), |(a, b), &v| (a.min(v), b.max(v)));
     let (lo, hi) = if hi > lo {
         (lo, hi)
@@ -235,7 +237,7 @@ pub fn force_networks(path: &Path, panels: &[Panel]) -> Result<(), String> {
             ox,
             30.0,
             &format!(
-                "{} discs, {} contacts, max fn {:.3e} N/m (common width scale)",
+                "{} discs, {} contacts, max fn {:.3e} N",
                 parts.len(),
                 cons.len(),
                 pmax

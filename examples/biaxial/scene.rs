@@ -222,6 +222,7 @@ pub struct Scene {
 /// Built-in presets (the files in examples/biaxial/presets/).
 pub const PRESETS: &[(&str, &str)] = &[
     ("paper-2013", include_str!("presets/paper-2013.toml")),
+    ("fast", include_str!("presets/fast.toml")),
     ("quick", include_str!("presets/quick.toml")),
     ("elastic", include_str!("presets/elastic.toml")),
     (
