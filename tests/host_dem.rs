@@ -37,31 +37,38 @@ mod solver;
 
 use std::path::PathBuf;
 
-/// The cdylib built with this test: `target/<profile>/libgrainmat.so` (the test binary lives in
-/// `target/<profile>/deps/`), or `$GRAINMAT_LIB`.
+/// The cdylib cargo builds together with this test: `target/<profile>/deps/libgrainmat.so`
+/// (next to the test binary; the lib target is compiled with `crate-type = ["rlib", "cdylib"]`),
+/// else `target/<profile>/libgrainmat.so`; `$GRAINMAT_LIB` overrides both.
 fn lib_path() -> PathBuf {
     if let Ok(p) = std::env::var("GRAINMAT_LIB") {
         return PathBuf::from(p);
     }
     let exe = std::env::current_exe().unwrap();
-    let p = exe
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("libgrainmat.so");
-    assert!(
-        p.exists(),
-        "{} not found: run `cargo test --release` (it builds the cdylib) or set GRAINMAT_LIB",
-        p.display()
-    );
-    p
+    let deps = exe.parent().unwrap();
+    for p in [
+        deps.join("libgrainmat.so"),
+        deps.parent().unwrap().join("libgrainmat.so"),
+    ] {
+        if p.exists() {
+            return p;
+        }
+    }
+    panic!("libgrainmat.so not found next to {}: run the tests with `cargo test --release`, or set GRAINMAT_LIB", exe.display());
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("grainmat-host-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
+}
+
+/// Remove the output folders of a passed test (a failed test keeps them for inspection).
+fn done(names: &[&str]) {
+    for n in names {
+        let d = std::env::temp_dir().join(format!("grainmat-host-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
 
 fn opts(name: &str) -> run::Options {
@@ -290,6 +297,7 @@ fn quick_multiscale_physics_and_resume() {
         assert_eq!(r.state.u[d].to_bits(), r2.state.u[d].to_bits(), "dof {d}");
     }
     assert_eq!(r.states, r2.states, "RVE internal variables after resume");
+    done(&["dem-full", "dem-resumed"]);
 }
 
 /// The quick preset to 1 %: dense-sand response (a mobilized friction in the granular range and
@@ -326,4 +334,5 @@ fn quick_multiscale_dense_sand_response() {
         ev.last().unwrap() < &(evmax - 1e-5),
         "no dilation after the maximum compaction: {ev:?}"
     );
+    done(&["dem-sand"]);
 }

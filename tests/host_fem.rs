@@ -40,31 +40,38 @@ mod solver;
 use backend::{BatchOut, MatError, MaterialBackend};
 use std::path::PathBuf;
 
-/// The cdylib built with this test: `target/<profile>/libgrainmat.so` (the test binary lives in
-/// `target/<profile>/deps/`), or `$GRAINMAT_LIB`.
+/// The cdylib cargo builds together with this test: `target/<profile>/deps/libgrainmat.so`
+/// (next to the test binary; the lib target is compiled with `crate-type = ["rlib", "cdylib"]`),
+/// else `target/<profile>/libgrainmat.so`; `$GRAINMAT_LIB` overrides both.
 fn lib_path() -> PathBuf {
     if let Ok(p) = std::env::var("GRAINMAT_LIB") {
         return PathBuf::from(p);
     }
     let exe = std::env::current_exe().unwrap();
-    let p = exe
-        .parent()
-        .unwrap()
-        .parent()
-        .unwrap()
-        .join("libgrainmat.so");
-    assert!(
-        p.exists(),
-        "{} not found: run `cargo test --release` (it builds the cdylib) or set GRAINMAT_LIB",
-        p.display()
-    );
-    p
+    let deps = exe.parent().unwrap();
+    for p in [
+        deps.join("libgrainmat.so"),
+        deps.parent().unwrap().join("libgrainmat.so"),
+    ] {
+        if p.exists() {
+            return p;
+        }
+    }
+    panic!("libgrainmat.so not found next to {}: run the tests with `cargo test --release`, or set GRAINMAT_LIB", exe.display());
 }
 
 fn tmp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("grainmat-host-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
+}
+
+/// Remove the output folders of a passed test (a failed test keeps them for inspection).
+fn done(names: &[&str]) {
+    for n in names {
+        let d = std::env::temp_dir().join(format!("grainmat-host-{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(d);
+    }
 }
 
 fn opts(name: &str) -> run::Options {
@@ -325,6 +332,7 @@ fn elastic_biaxial_matches_the_analytic_solution() {
     for d in 0..r.state.u.len() {
         assert!((r.state.u[d] - r2.state.u[d]).abs() < 1e-13);
     }
+    done(&["elastic", "elastic-builtin"]);
 }
 
 fn ratio_pairs(h: &[f64], tol_floor: f64) -> Vec<f64> {
@@ -375,6 +383,7 @@ fn drucker_prager_newton_converges_quadratically() {
         its_el > 2 * its,
         "elastic tangent {its_el} vs consistent {its} iterations"
     );
+    done(&["dp", "dp-elastic"]);
 }
 
 /// A forced non-convergence: the first attempt is computed, reverted, and the run continues with
@@ -397,6 +406,7 @@ fn cutback_reverts_and_equals_the_smaller_step_run() {
     for k in 0..a.state.stress.len() {
         assert_eq!(a.state.stress[k], b.state.stress[k]);
     }
+    done(&["cut-a", "cut-b"]);
 }
 
 /// A backend that asks for smaller steps (step_ratio = 0.5) whenever a strain increment exceeds
@@ -487,6 +497,7 @@ fn step_ratio_below_one_cuts_back() {
     let q = r.rows.last().unwrap().deviatoric_stress;
     let q_exact = 0.5 * 1e8 * 0.01 / (1.0 - 0.09);
     assert!((q - q_exact).abs() < 1e-9 * q_exact);
+    done(&["fussy"]);
 }
 
 fn assert_same_run(a: &run::RunResult, b: &run::RunResult) {
@@ -536,6 +547,10 @@ fn resume_is_identical(preset_name: &str, stop: usize) {
     // a checkpoint of another scene is refused
     let other = set(&text, "axial_strain", "0.03");
     assert!(run::run(&other, &o).is_err());
+    done(&[
+        &format!("{preset_name}-full"),
+        &format!("{preset_name}-resumed"),
+    ]);
 }
 
 #[test]
