@@ -299,6 +299,8 @@ pub struct Solver<'a> {
     pub nominal_increment: f64,
     pub min_increment: f64,
     pub verbose: bool,
+    /// DEM steps of all evaluations since the start of the current `step` (failed attempts too).
+    step_dem: f64,
 }
 
 /// One evaluated trial.
@@ -370,6 +372,7 @@ impl<'a> Solver<'a> {
             nominal_increment: scene.loading.increment,
             min_increment: scene.loading.min_increment,
             verbose: false,
+            step_dem: 0.0,
         })
     }
 
@@ -417,6 +420,7 @@ impl<'a> Solver<'a> {
             }
         }
         self.material_time += t0.elapsed().as_secs_f64();
+        self.step_dem += dem_steps;
         res?;
         let (r, reactions, rel) = self.residual(&self.out.stress);
         let min_ratio = self.out.step_ratio.iter().cloned().fold(1.0, f64::min);
@@ -644,6 +648,8 @@ impl<'a> Solver<'a> {
     /// Advance by one converged increment towards `target` axial strain, cutting back as needed.
     pub fn step(&mut self, target: f64) -> Result<IncrementResult, String> {
         let mut cuts = 0;
+        self.step_dem = 0.0;
+        let m0 = self.material_time;
         loop {
             let remaining = target - self.state.axial_strain;
             let h = self.state.increment.min(remaining);
@@ -654,6 +660,9 @@ impl<'a> Solver<'a> {
             };
             match self.attempt(h)? {
                 Attempt::Converged(mut res) => {
+                    // count the work of failed attempts too
+                    res.dem_steps = self.step_dem;
+                    res.material_s = self.material_time - m0;
                     let s = &mut self.state;
                     s.increments += 1;
                     s.newton_iterations += res.iterations;
