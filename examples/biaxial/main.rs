@@ -28,7 +28,7 @@ use clap::Parser;
 use std::path::PathBuf;
 
 /// Default preset when neither a scene file nor --preset is given.
-const DEFAULT_PRESET: &str = "paper-2013";
+const DEFAULT_PRESET: &str = "fast";
 
 #[derive(Parser, Debug)]
 #[command(
@@ -38,7 +38,7 @@ const DEFAULT_PRESET: &str = "paper-2013";
 struct Cli {
     /// Scene TOML file (default: the preset).
     scene: Option<PathBuf>,
-    /// Built-in preset: paper-2013, quick, elastic, drucker-prager.
+    /// Built-in preset: fast (default), paper-2013, quick, elastic, drucker-prager.
     #[arg(long)]
     preset: Option<String>,
     /// Output folder (default: out/biaxial-<preset or scene name>).

@@ -290,10 +290,11 @@ pub fn run_with(
         rows.push(row);
         pb.set_position((1000.0 * solver.state.axial_strain / target) as u64);
         pb.set_message(format!(
-            "ea {:.3}% inc {} it {} cut {} |r| {:.1e}",
+            "ea {:.3}% inc {} it {} (total {}) cut {} |r| {:.1e}",
             100.0 * solver.state.axial_strain,
             solver.state.increments,
             res.iterations,
+            solver.state.newton_iterations,
             solver.state.cutbacks,
             res.residuals.last().copied().unwrap_or(0.0)
         ));
