@@ -337,12 +337,12 @@ pub fn colour_bar(c: &mut Canvas, x: f64, y: f64, h: f64, lo: f64, hi: f64, labe
         let t = 1.0 - k as f64 / h;
         c.rect(x, y + k as f64, x + 18.0, y + k as f64 + 1.0, cmap(t));
     }
-    c.text(x + 24.0, y - 4.0, &fmt_num(hi), 1, BLACK);
-    c.text(x + 24.0, y + h - 4.0, &fmt_num(lo), 1, BLACK);
+    c.text(x + 24.0, y - 4.0, &format!("{hi:.4e}"), 1, BLACK);
+    c.text(x + 24.0, y + h - 4.0, &format!("{lo:.4e}"), 1, BLACK);
     c.text(
         x + 24.0,
         y + 0.5 * h - 4.0,
-        &fmt_num(0.5 * (lo + hi)),
+        &format!("{:.4e}", 0.5 * (lo + hi)),
         1,
         BLACK,
     );

@@ -363,7 +363,7 @@ pub fn run_with(
         (si / ni.max(1) as f64, so / no.max(1) as f64)
     });
     let mut networks = serde_json::Value::Null;
-    if scene.output.pictures && !stopped {
+    if scene.output.pictures {
         figures::load_curve(
             &out.join("load_curve.png"),
             &rows,
