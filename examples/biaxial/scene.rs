@@ -94,11 +94,15 @@ pub struct SolverScene {
     /// Convergence when ‖r_free‖ / ‖[f_ext, reactions]‖ < tolerance.
     #[serde(default = "default_tol")]
     pub tolerance: f64,
-    /// If > tolerance: after `max_iterations` an increment whose relative residual is below this is
+    /// If > tolerance: after `max_iterations` (or on stagnation) an increment whose relative residual is below this is
     /// accepted (counted as `accepted_unconverged`) instead of cut back — a safeguard against the
     /// noise floor of the DEM response. 0 disables it.
     #[serde(default)]
     pub accept_tolerance: f64,
+    /// Stop iterating when the best residual of the last `stagnation` iterations is not below
+    /// 0.8 × the best before them (then accept under `accept_tolerance`, else cut back); 0 = off.
+    #[serde(default)]
+    pub stagnation: usize,
     /// Newton iterations per increment before a cut-back.
     #[serde(default = "default_max_it")]
     pub max_iterations: usize,

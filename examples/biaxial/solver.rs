@@ -574,10 +574,34 @@ impl<'a> Solver<'a> {
                 ));
             }
             let converged = ev.norm < self.cfg.tolerance;
-            let last = it == self.cfg.max_iterations;
+            // stagnation: the best residual of the last `stagnation` iterations is no better
+            // than 0.8 × the best one before them (the DEM noise floor has been reached)
+            let w = self.cfg.stagnation;
+            let stagnated = w > 0 && residuals.len() > w && {
+                let n = residuals.len();
+                let recent = residuals[n - w..]
+                    .iter()
+                    .cloned()
+                    .fold(f64::INFINITY, f64::min);
+                let before = residuals[..n - w]
+                    .iter()
+                    .cloned()
+                    .fold(f64::INFINITY, f64::min);
+                recent > 0.8 * before
+            };
+            let last = it == self.cfg.max_iterations || stagnated;
             let accept_loose = last
                 && self.cfg.accept_tolerance > self.cfg.tolerance
                 && ev.norm < self.cfg.accept_tolerance;
+            if stagnated && !converged && !accept_loose {
+                return Ok(Attempt::Cut(
+                    self.cfg.cutback_factor,
+                    format!(
+                        "stagnated at |r|/|f| = {:.3e} after {it} iterations",
+                        ev.norm
+                    ),
+                ));
+            }
             if converged || accept_loose {
                 if self.state.forced_left > 0 {
                     self.state.forced_left -= 1;
