@@ -336,3 +336,32 @@ fn quick_multiscale_dense_sand_response() {
     );
     done(&["dem-sand"]);
 }
+
+/// Below the DEM noise floor the residual stagnates: the stagnation test stops the iteration
+/// early and `accept_tolerance` accepts (and counts) the increment instead of cutting it back
+/// forever.
+#[test]
+fn stagnation_at_the_noise_floor_is_accepted_and_counted() {
+    let text = set(&quick("0.003"), "tolerance", "1e-9");
+    let text = set(&text, "max_iterations", "40");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    assert_eq!(sc.solver.stagnation, 4);
+    let r = run::run(&text, &opts("dem-stagnation")).unwrap();
+    assert_eq!(r.summary["status"], "completed");
+    assert!(
+        r.state.accepted_unconverged > 0,
+        "a 1e-9 tolerance cannot be met by the DEM"
+    );
+    for w in &r.rows[1..] {
+        println!(
+            "increment {}: {} iterations, residuals {}",
+            w.increment, w.iterations, w.residual_history
+        );
+        assert!(w.residual < sc.solver.accept_tolerance);
+        assert!(
+            w.iterations < 40,
+            "stagnation must stop the iteration early"
+        );
+    }
+    done(&["dem-stagnation"]);
+}
