@@ -188,7 +188,7 @@ pub fn contour(
         c.text(tx(x) + 8.0, ty(y) - 18.0, &mk.label, 2, BLACK);
     }
     c.text(10.0, 10.0, title, 2, BLACK);
-    plot::colour_bar(&mut c, 460.0, 100.0, 500.0, lo, hi, label);
+    plot::colour_bar(&mut c, 440.0, 100.0, 500.0, lo, hi, label);
     c.save(path)
 }
 

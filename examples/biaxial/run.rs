@@ -360,7 +360,10 @@ pub fn run_with(
                 }
             }
         }
-        (si / ni.max(1) as f64, so / no.max(1) as f64)
+        (
+            (ni > 0).then(|| si / ni as f64),
+            (no > 0).then(|| so / no as f64),
+        )
     });
     let mut networks = serde_json::Value::Null;
     if scene.output.pictures {
@@ -427,8 +430,8 @@ pub fn run_with(
         "band_signed_angle_deg": if band.signed_angle_deg.is_finite() { Some(band.signed_angle_deg) } else { None },
         "band_elongation": if band.elongation.is_finite() { Some(band.elongation) } else { None },
         "band_cells": band.cells.iter().filter(|b| **b).count(),
-        "fa_inside_band": fa_in_out.map(|x| x.0),
-        "fa_outside_band": fa_in_out.map(|x| x.1),
+        "fa_inside_band": fa_in_out.and_then(|x| x.0),
+        "fa_outside_band": fa_in_out.and_then(|x| x.1),
         "force_networks": networks,
         "increments": st.increments,
         "newton_iterations": st.newton_iterations,
