@@ -177,16 +177,13 @@ fn umat_called_as_abaqus_would() {
 #[test]
 fn readme_example_compiles_runs_and_matches_the_docs() {
     let example = std::fs::read_to_string(root().join("tests/c/readme_example.c")).unwrap();
-    let docs = std::fs::read_to_string(root().join("docs/c-abi.md")).unwrap();
-    let start = docs
-        .find("```c\n")
-        .expect("docs/c-abi.md has no ```c block")
-        + 5;
+    let docs = std::fs::read_to_string(root().join("README.md")).unwrap();
+    let start = docs.find("```c\n").expect("README.md has no ```c block") + 5;
     let end = start + docs[start..].find("```").unwrap();
     assert_eq!(
         &docs[start..end],
         example,
-        "the C example in docs/c-abi.md must be identical to tests/c/readme_example.c"
+        "the C example in README.md must be identical to tests/c/readme_example.c"
     );
     let lines = example.lines().count();
     assert!((10..=30).contains(&lines), "example has {lines} lines");
