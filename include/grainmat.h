@@ -36,14 +36,6 @@
 #include <stddef.h>
 #include <stdint.h>
 
-/* Version of this header, derived from Cargo.toml: major*10000 + minor*100 + patch. */
-#define GM_ABI_VERSION 100
-#define GM_VERSION_MAJOR 0
-#define GM_VERSION_MINOR 1
-#define GM_VERSION_PATCH 0
-#define GM_VERSION_STRING "0.1.0"
-
-
 // Tangent kind: the elastic estimate (closed-form elasticity; Eq. 9 of Guo & Zhao for the DEM RVE).
 #define GM_TANGENT_ELASTIC 0
 
@@ -52,6 +44,19 @@
 
 // Tangent kind: a secant estimate (laws without one return their elastic tangent).
 #define GM_TANGENT_SECANT 2
+
+// Version of this header: `major*10000 + minor*100 + patch` of the crate version. Must equal
+// `gm_abi_version()` of the loaded library.
+#define GM_ABI_VERSION 100
+
+// Crate version, major part.
+#define GM_VERSION_MAJOR 0
+
+// Crate version, minor part.
+#define GM_VERSION_MINOR 1
+
+// Crate version, patch part.
+#define GM_VERSION_PATCH 0
 
 // Opaque handle to a constitutive model built from a scene. Immutable after creation: may be
 // used from any number of threads at once. Created by `gm_model_new`, freed by `gm_model_free`.

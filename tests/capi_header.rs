@@ -1,36 +1,41 @@
 //! The checked-in `include/grainmat.h` must equal what cbindgen generates from `src/capi/`
-//! with `cbindgen.toml` plus the version macros derived from Cargo.toml.
+//! with `cbindgen.toml` (the version constants are literals build.rs derives from Cargo.toml).
 //! `GM_BLESS=1 cargo test --test capi_header` rewrites it.
 
 use std::path::Path;
 
 fn generate() -> String {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut config =
-        cbindgen::Config::from_file(root.join("cbindgen.toml")).expect("cbindgen.toml");
-    let (major, minor, patch): (u32, u32, u32) = (
-        env!("CARGO_PKG_VERSION_MAJOR").parse().unwrap(),
-        env!("CARGO_PKG_VERSION_MINOR").parse().unwrap(),
-        env!("CARGO_PKG_VERSION_PATCH").parse().unwrap(),
-    );
-    config.after_includes = Some(format!(
-        "\n/* Version of this header, derived from Cargo.toml: major*10000 + minor*100 + patch. */\n\
-         #define GM_ABI_VERSION {}\n\
-         #define GM_VERSION_MAJOR {major}\n\
-         #define GM_VERSION_MINOR {minor}\n\
-         #define GM_VERSION_PATCH {patch}\n\
-         #define GM_VERSION_STRING \"{}\"\n",
-        major * 10000 + minor * 100 + patch,
-        env!("CARGO_PKG_VERSION"),
-    ));
+    let config = cbindgen::Config::from_file(root.join("cbindgen.toml")).expect("cbindgen.toml");
+    // The same as `cbindgen --config cbindgen.toml --crate grainmat`: the whole crate is parsed,
+    // including src/capi/version.rs that build.rs writes from Cargo.toml's version.
     let bindings = cbindgen::Builder::new()
-        .with_src(root.join("src/capi/mod.rs"))
+        .with_crate(root)
         .with_config(config)
         .generate()
         .expect("cbindgen failed to generate the header");
     let mut out = Vec::new();
     bindings.write(&mut out);
     String::from_utf8(out).unwrap()
+}
+
+#[test]
+fn version_constants_follow_cargo_toml() {
+    let (major, minor, patch): (u32, u32, u32) = (
+        env!("CARGO_PKG_VERSION_MAJOR").parse().unwrap(),
+        env!("CARGO_PKG_VERSION_MINOR").parse().unwrap(),
+        env!("CARGO_PKG_VERSION_PATCH").parse().unwrap(),
+    );
+    let header =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("include/grainmat.h"))
+            .unwrap();
+    assert!(header.contains(&format!(
+        "#define GM_ABI_VERSION {}",
+        major * 10000 + minor * 100 + patch
+    )));
+    assert!(header.contains(&format!("#define GM_VERSION_MAJOR {major}")));
+    assert!(header.contains(&format!("#define GM_VERSION_MINOR {minor}")));
+    assert!(header.contains(&format!("#define GM_VERSION_PATCH {patch}")));
 }
 
 #[test]

@@ -53,8 +53,10 @@ pub const GM_TANGENT_CONSISTENT: u32 = 1;
 /// Tangent kind: a secant estimate (laws without one return their elastic tangent).
 pub const GM_TANGENT_SECANT: u32 = 2;
 
-/// cbindgen:ignore
-pub const GM_ABI_VERSION: u32 = persist::ABI_VERSION;
+mod version;
+pub use version::*;
+// The header's version (literals written by build.rs) and the save envelope's agree.
+const _: () = assert!(GM_ABI_VERSION == persist::ABI_VERSION);
 
 /// Map an [`ErrorKind`] onto its `gm_status` (one-to-one).
 pub fn status_of(kind: ErrorKind) -> gm_status {

@@ -60,7 +60,9 @@ static void check_committed(const gm_point *p, const uint8_t *ref, size_t nref) 
 
 static void versions(void) {
     CHECK(gm_abi_version() == GM_ABI_VERSION);
-    CHECK(strcmp(gm_version_string(), GM_VERSION_STRING) == 0);
+    char expect[32];
+    snprintf(expect, sizeof expect, "%d.%d.%d", GM_VERSION_MAJOR, GM_VERSION_MINOR, GM_VERSION_PATCH);
+    CHECK(strcmp(gm_version_string(), expect) == 0);
     CHECK(GM_ABI_VERSION == GM_VERSION_MAJOR * 10000 + GM_VERSION_MINOR * 100 + GM_VERSION_PATCH);
 }
 
