@@ -63,6 +63,8 @@ pub struct Assembly {
     #[serde(skip)]
     hot: Vec<HotDisc>,
     h_build_inv: Mat2,
+    /// Largest centre distance a pair can have and still need the list: `2 r_max + skin` (m).
+    reach: f64,
     disp_bound: f64,
     /// Affine velocity gradient of the last step (1/s).
     lvel: Mat2,
@@ -149,6 +151,7 @@ impl Assembly {
             disc_sums: Vec::new(),
             hot: Vec::new(),
             h_build_inv: Mat2::identity(),
+            reach: 0.0,
             disp_bound: 0.0,
             lvel: Mat2::zeros(),
             steps: 0,
@@ -282,6 +285,7 @@ impl Assembly {
         self.adj_start = start;
         self.adj = adj;
         self.h_build_inv = self.cell.inverse();
+        self.reach = 2.0 * self.particles.max_radius() + self.skin;
         self.disp_bound = 0.0;
         self.rebuilds += 1;
         Ok(())
@@ -289,8 +293,7 @@ impl Assembly {
 
     fn needs_rebuild(&self) -> bool {
         let m = self.cell.h * self.h_build_inv - Mat2::identity();
-        let reach = 2.0 * self.particles.max_radius() + self.skin;
-        2.0 * self.disp_bound + m.norm() * reach >= self.skin
+        2.0 * self.disp_bound + m.norm() * self.reach >= self.skin
     }
 
     /// Re-evaluate contact forces at the current positions, advancing tangential history by
