@@ -276,8 +276,7 @@ impl MaterialPoint for DemPoint {
         self.latest().homog.stress
     }
     fn save_payload(&self) -> GmResult<Vec<u8>> {
-        postcard::to_stdvec(&self.committed)
-            .map_err(|e| GmError::new(ErrorKind::Internal, format!("dem_rve save: {e}")))
+        super::encode_payload("dem_rve", &self.committed)
     }
     fn particles(&self) -> Vec<[f64; 3]> {
         let p = &self.latest().assembly.particles;
@@ -313,12 +312,7 @@ impl Model for DemRve {
         Ok(Box::new(self.point_from(assembly)))
     }
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
-        let committed: DemState = postcard::from_bytes(payload).map_err(|e| {
-            GmError::new(
-                ErrorKind::CorruptData,
-                format!("dem_rve point payload: {e}"),
-            )
-        })?;
+        let committed: DemState = super::decode_payload("dem_rve", payload)?;
         let mut p = self.point_from(committed.assembly.clone());
         p.committed = committed;
         Ok(Box::new(p))

@@ -410,8 +410,7 @@ impl MaterialPoint for DpPoint {
     }
 
     fn save_payload(&self) -> GmResult<Vec<u8>> {
-        postcard::to_stdvec(&self.committed)
-            .map_err(|e| GmError::new(ErrorKind::Internal, e.to_string()))
+        super::encode_payload("drucker_prager", &self.committed)
     }
 }
 
@@ -436,12 +435,7 @@ impl Model for DruckerPrager {
         }))
     }
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
-        let committed: DpState = postcard::from_bytes(payload).map_err(|e| {
-            GmError::new(
-                ErrorKind::CorruptData,
-                format!("drucker_prager point payload: {e}"),
-            )
-        })?;
+        let committed: DpState = super::decode_payload("drucker_prager", payload)?;
         if !(crate::math::all_finite(&committed.stress) && committed.alpha.is_finite()) {
             return Err(GmError::new(
                 ErrorKind::CorruptData,

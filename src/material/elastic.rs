@@ -129,8 +129,7 @@ impl MaterialPoint for ElasticPoint {
         self.latest().stress
     }
     fn save_payload(&self) -> GmResult<Vec<u8>> {
-        postcard::to_stdvec(&self.committed)
-            .map_err(|e| GmError::new(crate::error::ErrorKind::Internal, e.to_string()))
+        super::encode_payload("linear_elastic", &self.committed)
     }
 }
 
@@ -153,12 +152,7 @@ impl Model for LinearElastic {
         }))
     }
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
-        let committed: ElasticState = postcard::from_bytes(payload).map_err(|e| {
-            GmError::new(
-                crate::error::ErrorKind::CorruptData,
-                format!("linear_elastic point payload: {e}"),
-            )
-        })?;
+        let committed: ElasticState = super::decode_payload("linear_elastic", payload)?;
         Ok(Box::new(ElasticPoint {
             d: self.d,
             poisson: self.params.poisson,

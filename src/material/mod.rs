@@ -147,6 +147,26 @@ pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
     }
 }
 
+/// Encode a law's committed state as a save payload (postcard: exact floats).
+pub fn encode_payload<T: Serialize>(law: &str, state: &T) -> GmResult<Vec<u8>> {
+    postcard::to_stdvec(state).map_err(|e| {
+        GmError::new(
+            crate::error::ErrorKind::Internal,
+            format!("{law} save: {e}"),
+        )
+    })
+}
+
+/// Decode a save payload written by [`encode_payload`]; a damaged payload is `CorruptData`.
+pub fn decode_payload<T: serde::de::DeserializeOwned>(law: &str, payload: &[u8]) -> GmResult<T> {
+    postcard::from_bytes(payload).map_err(|e| {
+        GmError::new(
+            crate::error::ErrorKind::CorruptData,
+            format!("{law} point payload: {e}"),
+        )
+    })
+}
+
 /// Reject non-finite increments and increments whose magnitude exceeds `limit`.
 pub fn check_increment(dstrain: &Voigt, limit: f64) -> GmResult<()> {
     if !crate::math::all_finite(dstrain) {
