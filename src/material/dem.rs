@@ -112,13 +112,12 @@ impl DemRve {
             spec: self.params.rve.update.clone(),
             tangent: self.tangent,
             perturbation: self.params.consistent_perturbation,
-            committed: DemState {
+            states: super::Staged::new(DemState {
                 steps0: assembly.steps,
                 assembly,
                 strain: [0.0; 3],
                 homog: h,
-            },
-            trial: None,
+            }),
         }
     }
 }
@@ -149,19 +148,18 @@ struct DemPoint {
     spec: UpdateSpec,
     tangent: TangentKind,
     perturbation: f64,
-    committed: DemState,
-    trial: Option<DemState>,
+    states: super::Staged<DemState>,
 }
 
 impl DemPoint {
     fn latest(&self) -> &DemState {
-        self.trial.as_ref().unwrap_or(&self.committed)
+        self.states.latest()
     }
 
     /// Update with an explicit tangent kind.
     pub fn update_kind(&mut self, dstrain: &Voigt, kind: TangentKind) -> GmResult<Response> {
         check_increment(dstrain, self.spec.max_increment)?;
-        let mut trial = self.committed.clone();
+        let mut trial = self.states.committed.clone();
         let out = strain_update(&mut trial.assembly, dstrain, 0.0, &self.spec)?;
         for k in 0..3 {
             trial.strain[k] += dstrain[k];
@@ -187,7 +185,7 @@ impl DemPoint {
         if trial.homog.contacts == 0 {
             step_ratio = step_ratio.min(0.5);
         }
-        self.trial = Some(trial);
+        self.states.trial = Some(trial);
         Ok(Response {
             stress,
             tangent,
@@ -200,7 +198,7 @@ impl DemPoint {
     fn secant(&self, trial: &DemState, dstrain: &Voigt) -> Voigt33 {
         let d9 = elastic_tangent(&trial.assembly);
         let ds: Vec<f64> = (0..3)
-            .map(|k| trial.homog.stress[k] - self.committed.homog.stress[k])
+            .map(|k| trial.homog.stress[k] - self.states.committed.homog.stress[k])
             .collect();
         let num: f64 = (0..3).map(|k| ds[k] * dstrain[k]).sum();
         let dd = crate::math::mat_vec(&d9, dstrain);
@@ -239,12 +237,10 @@ impl MaterialPoint for DemPoint {
         self.update_kind(dstrain, tangent)
     }
     fn commit(&mut self) {
-        if let Some(t) = self.trial.take() {
-            self.committed = t;
-        }
+        self.states.commit();
     }
     fn revert(&mut self) {
-        self.trial = None;
+        self.states.revert();
     }
     fn state(&self) -> Vec<f64> {
         let s = self.latest();
@@ -276,7 +272,7 @@ impl MaterialPoint for DemPoint {
         self.latest().homog.stress
     }
     fn save_payload(&self) -> GmResult<Vec<u8>> {
-        super::encode_payload("dem_rve", &self.committed)
+        super::encode_payload("dem_rve", &self.states.committed)
     }
     fn particles(&self) -> Vec<[f64; 3]> {
         let p = &self.latest().assembly.particles;
@@ -314,7 +310,7 @@ impl Model for DemRve {
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
         let committed: DemState = super::decode_payload("dem_rve", payload)?;
         let mut p = self.point_from(committed.assembly.clone());
-        p.committed = committed;
+        p.states.committed = committed;
         Ok(Box::new(p))
     }
     fn threads(&self) -> usize {

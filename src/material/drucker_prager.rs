@@ -324,13 +324,12 @@ struct DpState {
 struct DpPoint {
     consts: Consts,
     tangent: TangentKind,
-    committed: DpState,
-    trial: Option<DpState>,
+    states: super::Staged<DpState>,
 }
 
 impl DpPoint {
     fn latest(&self) -> &DpState {
-        self.trial.as_ref().unwrap_or(&self.committed)
+        self.states.latest()
     }
 }
 
@@ -342,7 +341,7 @@ impl MaterialPoint for DpPoint {
     fn update_with(&mut self, dstrain: &Voigt, tangent: TangentKind) -> GmResult<Response> {
         check_increment(dstrain, 1.0)?;
         let k = &self.consts;
-        let c = &self.committed;
+        let c = &self.states.committed;
         let ds = k.elastic_increment(dstrain);
         let tr = [
             c.stress[0] + ds[0],
@@ -376,18 +375,16 @@ impl MaterialPoint for DpPoint {
             tangent: d,
             step_ratio: 1.0,
         };
-        self.trial = Some(trial);
+        self.states.trial = Some(trial);
         Ok(out)
     }
 
     fn commit(&mut self) {
-        if let Some(t) = self.trial.take() {
-            self.committed = t;
-        }
+        self.states.commit();
     }
 
     fn revert(&mut self) {
-        self.trial = None;
+        self.states.revert();
     }
 
     fn state(&self) -> Vec<f64> {
@@ -410,7 +407,7 @@ impl MaterialPoint for DpPoint {
     }
 
     fn save_payload(&self) -> GmResult<Vec<u8>> {
-        super::encode_payload("drucker_prager", &self.committed)
+        super::encode_payload("drucker_prager", &self.states.committed)
     }
 }
 
@@ -425,13 +422,12 @@ impl Model for DruckerPrager {
         Ok(Box::new(DpPoint {
             consts: self.consts,
             tangent: self.tangent,
-            committed: DpState {
+            states: super::Staged::new(DpState {
                 strain: [0.0; 3],
                 stress: self.initial,
                 alpha: 0.0,
                 plastic: false,
-            },
-            trial: None,
+            }),
         }))
     }
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
@@ -445,8 +441,7 @@ impl Model for DruckerPrager {
         Ok(Box::new(DpPoint {
             consts: self.consts,
             tangent: self.tangent,
-            committed,
-            trial: None,
+            states: super::Staged::new(committed),
         }))
     }
     fn threads(&self) -> usize {

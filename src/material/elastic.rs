@@ -70,13 +70,12 @@ struct ElasticState {
 struct ElasticPoint {
     d: Voigt33,
     poisson: f64,
-    committed: ElasticState,
-    trial: Option<ElasticState>,
+    states: super::Staged<ElasticState>,
 }
 
 impl ElasticPoint {
     fn latest(&self) -> &ElasticState {
-        self.trial.as_ref().unwrap_or(&self.committed)
+        self.states.latest()
     }
 }
 
@@ -84,7 +83,7 @@ impl MaterialPoint for ElasticPoint {
     fn update(&mut self, dstrain: &Voigt) -> GmResult<Response> {
         check_increment(dstrain, 1.0)?;
         let ds = mat_vec(&self.d, dstrain);
-        let c = &self.committed;
+        let c = &self.states.committed;
         let trial = ElasticState {
             strain: [
                 c.strain[0] + dstrain[0],
@@ -102,16 +101,14 @@ impl MaterialPoint for ElasticPoint {
             tangent: self.d,
             step_ratio: 1.0,
         };
-        self.trial = Some(trial);
+        self.states.trial = Some(trial);
         Ok(out)
     }
     fn commit(&mut self) {
-        if let Some(t) = self.trial.take() {
-            self.committed = t;
-        }
+        self.states.commit();
     }
     fn revert(&mut self) {
-        self.trial = None;
+        self.states.revert();
     }
     fn state(&self) -> Vec<f64> {
         let s = self.latest();
@@ -129,7 +126,7 @@ impl MaterialPoint for ElasticPoint {
         self.latest().stress
     }
     fn save_payload(&self) -> GmResult<Vec<u8>> {
-        super::encode_payload("linear_elastic", &self.committed)
+        super::encode_payload("linear_elastic", &self.states.committed)
     }
 }
 
@@ -144,11 +141,10 @@ impl Model for LinearElastic {
         Ok(Box::new(ElasticPoint {
             d: self.d,
             poisson: self.params.poisson,
-            committed: ElasticState {
+            states: super::Staged::new(ElasticState {
                 strain: [0.0; 3],
                 stress: self.params.initial_stress,
-            },
-            trial: None,
+            }),
         }))
     }
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
@@ -156,8 +152,7 @@ impl Model for LinearElastic {
         Ok(Box::new(ElasticPoint {
             d: self.d,
             poisson: self.params.poisson,
-            committed,
-            trial: None,
+            states: super::Staged::new(committed),
         }))
     }
     fn threads(&self) -> usize {

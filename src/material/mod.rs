@@ -147,6 +147,38 @@ pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
     }
 }
 
+/// The two states of a material point: committed `s0` and, after an update, trial `s1`.
+/// The one place where commit (s1 → s0) and revert (drop s1) are implemented.
+#[derive(Clone, Debug)]
+pub struct Staged<S> {
+    pub committed: S,
+    pub trial: Option<S>,
+}
+
+impl<S> Staged<S> {
+    /// Only a committed state.
+    pub fn new(committed: S) -> Self {
+        Self {
+            committed,
+            trial: None,
+        }
+    }
+    /// The trial state if an update is pending, else the committed one.
+    pub fn latest(&self) -> &S {
+        self.trial.as_ref().unwrap_or(&self.committed)
+    }
+    /// Make the trial state the committed one (no-op without a trial).
+    pub fn commit(&mut self) {
+        if let Some(t) = self.trial.take() {
+            self.committed = t;
+        }
+    }
+    /// Drop the trial state.
+    pub fn revert(&mut self) {
+        self.trial = None;
+    }
+}
+
 /// Encode a law's committed state as a save payload (postcard: exact floats).
 pub fn encode_payload<T: Serialize>(law: &str, state: &T) -> GmResult<Vec<u8>> {
     postcard::to_stdvec(state).map_err(|e| {
