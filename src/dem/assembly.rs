@@ -403,63 +403,13 @@ impl Assembly {
         self.hot.resize(n, HotDisc::default());
         let sums = &self.disc_sums;
         let p = &mut self.particles;
-        let (m00, m01, m10, m11) = (m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]);
-        // One chunk of discs. Every slice is cut to the same length so that the indexing
-        // below needs no bounds checks; the packed copy for the contact loop is written too.
-        let kernel = |c: DiscChunk<'_>| -> f64 {
-            let n = c.x.len();
-            let (x, y, vx, vy, om) = (
-                c.x,
-                &mut c.y[..n],
-                &mut c.vx[..n],
-                &mut c.vy[..n],
-                &mut c.om[..n],
-            );
-            let (r, inv_m, inv_i, sums, hot) = (
-                &c.r[..n],
-                &c.inv_m[..n],
-                &c.inv_i[..n],
-                &c.sums[..n],
-                &mut c.hot[..n],
-            );
-            let mut vmax2 = 0.0f64;
-            let mut finite_check = 0.0f64;
-            for l in 0..n {
-                let [mut fx, mut fy, mut tq] = sums[l];
-                tq *= r[l];
-                let wf = om[l] - spin;
-                fx -= alpha * fx.abs() * sign(vx[l]);
-                fy -= alpha * fy.abs() * sign(vy[l]);
-                tq -= alpha * tq.abs() * sign(wf);
-                let vxn = vx[l] + fx * inv_m[l] * dt;
-                let vyn = vy[l] + fy * inv_m[l] * dt;
-                let omn = om[l] + tq * inv_i[l] * dt;
-                let (x0, y0) = (x[l], y[l]);
-                let xn = m00 * x0 + m01 * y0 + vxn * dt;
-                let yn = m10 * x0 + m11 * y0 + vyn * dt;
-                vx[l] = vxn;
-                vy[l] = vyn;
-                om[l] = omn;
-                x[l] = xn;
-                y[l] = yn;
-                hot[l] = HotDisc {
-                    x: xn,
-                    y: yn,
-                    vx: vxn,
-                    vy: vyn,
-                    wr: omn * r[l],
-                };
-                let v2 = vxn * vxn + vyn * vyn;
-                vmax2 = vmax2.max(v2);
-                // NaN and infinities propagate through a sum: checked once per chunk.
-                finite_check += v2 + omn;
-            }
-            if finite_check.is_finite() {
-                vmax2
-            } else {
-                f64::NAN
-            }
+        let k = StepCoeffs {
+            m: [m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]],
+            spin,
+            alpha,
+            dt,
         };
+        let kernel = |c: DiscChunk<'_>| advance_discs(&k, c);
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let fold = |a: f64, b: f64| {
             if a.is_nan() || b.is_nan() {
@@ -603,6 +553,79 @@ struct DiscChunk<'a> {
     hot: &'a mut [HotDisc],
 }
 
+/// Coefficients of one step of the disc update: affine map `M` (row-major), spin of the cell
+/// (rad/s), Cundall damping ratio and time step (s).
+struct StepCoeffs {
+    m: [f64; 4],
+    spin: f64,
+    alpha: f64,
+    dt: f64,
+}
+
+/// Damp, advance velocities and positions of one chunk of discs and write the packed copy.
+/// Returns `max |v'|²` of the chunk (NaN if some motion is not finite). Compiled for several
+/// instruction sets and picked at run time; every version runs the same IEEE operations.
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
+    let [m00, m01, m10, m11] = k.m;
+    let (spin, alpha, dt) = (k.spin, k.alpha, k.dt);
+    let n = c.x.len();
+    let (x, y, vx, vy, om) = (
+        c.x,
+        &mut c.y[..n],
+        &mut c.vx[..n],
+        &mut c.vy[..n],
+        &mut c.om[..n],
+    );
+    let (r, inv_m, inv_i, sums, hot) = (
+        &c.r[..n],
+        &c.inv_m[..n],
+        &c.inv_i[..n],
+        &c.sums[..n],
+        &mut c.hot[..n],
+    );
+    // Running maxima of `|v'|²` and `|ω|` as bit patterns: for non-negative floats
+    // (NaN included, above infinity) the integer order is the float order, and an
+    // integer maximum lets the loop vectorize. Exact whatever the order.
+    let mut v2_bits = 0u64;
+    let mut om_bits = 0u64;
+    for l in 0..n {
+        let [mut fx, mut fy, mut tq] = sums[l];
+        tq *= r[l];
+        let wf = om[l] - spin;
+        fx -= alpha * fx.abs() * sign(vx[l]);
+        fy -= alpha * fy.abs() * sign(vy[l]);
+        tq -= alpha * tq.abs() * sign(wf);
+        let vxn = vx[l] + fx * inv_m[l] * dt;
+        let vyn = vy[l] + fy * inv_m[l] * dt;
+        let omn = om[l] + tq * inv_i[l] * dt;
+        let (x0, y0) = (x[l], y[l]);
+        x[l] = m00 * x0 + m01 * y0 + vxn * dt;
+        y[l] = m10 * x0 + m11 * y0 + vyn * dt;
+        vx[l] = vxn;
+        vy[l] = vyn;
+        om[l] = omn;
+        let v2 = vxn * vxn + vyn * vyn;
+        v2_bits = v2_bits.max(v2.abs().to_bits());
+        om_bits = om_bits.max(omn.abs().to_bits());
+    }
+    for l in 0..n {
+        hot[l] = HotDisc {
+            x: x[l],
+            y: y[l],
+            vx: vx[l],
+            vy: vy[l],
+            wr: om[l] * r[l],
+        };
+    }
+    let inf = f64::INFINITY.to_bits();
+    if v2_bits < inf && om_bits < inf {
+        f64::from_bits(v2_bits)
+    } else {
+        f64::NAN
+    }
+}
+
 /// Split the Verlet list and its per-pair arrays into the work chunks ending at `ends`.
 fn split_chunks<'a>(
     ends: &[usize],
@@ -627,9 +650,9 @@ fn split_chunks<'a>(
     out
 }
 
-/// Sum the pair forces of discs `base..base + sums.len()` as the serial scatter does: the
-/// pairs where the disc is second (`j`) in pair order, plus, added once at the end, the sum
-/// of the pairs where it is first (`i`) in pair order. Bitwise the same sums.
+/// Sum the pair forces of discs `base..base + sums.len()` as the serial scatter does: from
+/// zero, in pair order, `+f` for the pairs where the disc is first (`i`) and `−f` (same `ft`)
+/// where it is second (`j`). Bitwise the same sums.
 fn gather(
     sums: &mut [[f64; 3]],
     base: usize,
@@ -639,21 +662,16 @@ fn gather(
 ) {
     for (l, s) in sums.iter_mut().enumerate() {
         let d = base + l;
-        let mut sj = [0.0f64; 3];
-        let mut si = [0.0f64; 3];
+        let mut acc = [0.0f64; 3];
         for &e in &adj[adj_start[d] as usize..adj_start[d + 1] as usize] {
             let f = &forces[(e & !J_ROLE) as usize];
             if e & J_ROLE == 0 {
-                si[0] += f.fx;
-                si[1] += f.fy;
-                si[2] += f.ft;
+                acc = [acc[0] + f.fx, acc[1] + f.fy, acc[2] + f.ft];
             } else {
-                sj[0] += -f.fx;
-                sj[1] += -f.fy;
-                sj[2] += f.ft;
+                acc = [acc[0] - f.fx, acc[1] - f.fy, acc[2] + f.ft];
             }
         }
-        *s = [sj[0] + si[0], sj[1] + si[1], sj[2] + si[2]];
+        *s = acc;
     }
 }
 
