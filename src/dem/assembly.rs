@@ -58,10 +58,13 @@ pub struct Assembly {
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft)` (N), in adjacency order.
     /// Derived from `forces`; not saved (a gather rebuilds it bitwise).
     #[serde(skip)]
-    disc_sums: Vec<[f64; 3]>,
+    disc_sums: Vec<[f64; 4]>,
     /// Scratch: packed copy of the disc kinematics for the contact loop.
     #[serde(skip)]
     hot: Vec<HotDisc>,
+    /// Scratch: `ω·r` of every disc (m/s), for the contact loop.
+    #[serde(skip)]
+    wr: Vec<f64>,
     h_build_inv: Mat2,
     /// Largest centre distance a pair can have and still need the list: `2 r_max + skin` (m).
     reach: f64,
@@ -150,6 +153,7 @@ impl Assembly {
             chunk_ends: Vec::new(),
             disc_sums: Vec::new(),
             hot: Vec::new(),
+            wr: Vec::new(),
             h_build_inv: Mat2::identity(),
             reach: 0.0,
             disp_bound: 0.0,
@@ -299,7 +303,7 @@ impl Assembly {
     /// Re-evaluate contact forces at the current positions, advancing tangential history by
     /// the relative motion over `dt_hist` seconds (0: no history change).
     pub fn evaluate_forces(&mut self, dt_hist: f64) -> [f64; 4] {
-        pack_hot(&self.particles, &mut self.hot);
+        pack_hot(&self.particles, &mut self.hot, &mut self.wr);
         self.evaluate::<true>(dt_hist)
     }
 
@@ -307,6 +311,7 @@ impl Assembly {
     fn evaluate<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
         let k = Kinematics {
             hot: &self.hot,
+            wr: &self.wr,
             cell: &self.cell,
             lvel: &self.lvel,
             dt: dt_hist,
@@ -316,7 +321,7 @@ impl Assembly {
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let n = self.particles.len();
         self.disc_sums.clear();
-        self.disc_sums.resize(n, [0.0; 3]);
+        self.disc_sums.resize(n, [0.0; 4]);
         let work = split_chunks(
             &self.chunk_ends,
             &self.pairs,
@@ -368,7 +373,7 @@ impl Assembly {
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
         if self.disc_sums.len() != self.particles.len() {
             // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
-            let mut sums = vec![[0.0; 3]; self.particles.len()];
+            let mut sums = vec![[0.0; 4]; self.particles.len()];
             gather(&mut sums, 0, &self.forces, &self.adj_start, &self.adj);
             self.disc_sums = sums;
         }
@@ -388,7 +393,7 @@ impl Assembly {
         if self.needs_rebuild() {
             self.rebuild()?;
             // Wrapping moved discs by lattice vectors: refresh the packed copy.
-            pack_hot(&self.particles, &mut self.hot);
+            pack_hot(&self.particles, &mut self.hot, &mut self.wr);
         }
         let acc = self.evaluate::<WITH_STRESS>(dt);
         self.steps += 1;
@@ -401,6 +406,7 @@ impl Assembly {
         let alpha = self.contact.damping;
         let n = self.particles.len();
         self.hot.resize(n, HotDisc::default());
+        self.wr.resize(n, 0.0);
         let sums = &self.disc_sums;
         let p = &mut self.particles;
         let k = StepCoeffs {
@@ -429,8 +435,9 @@ impl Assembly {
                 .zip(p.inv_i.par_chunks(DISC_CHUNK))
                 .zip(sums.par_chunks(DISC_CHUNK))
                 .zip(self.hot.par_chunks_mut(DISC_CHUNK))
+                .zip(self.wr.par_chunks_mut(DISC_CHUNK))
                 .map(
-                    |(((((((((x, y), vx), vy), om), r), inv_m), inv_i), sums), hot)| {
+                    |((((((((((x, y), vx), vy), om), r), inv_m), inv_i), sums), hot), wr)| {
                         kernel(DiscChunk {
                             x,
                             y,
@@ -442,6 +449,7 @@ impl Assembly {
                             inv_i,
                             sums,
                             hot,
+                            wr,
                         })
                     },
                 )
@@ -458,6 +466,7 @@ impl Assembly {
                 inv_i: &p.inv_i,
                 sums,
                 hot: &mut self.hot,
+                wr: &mut self.wr,
             })
         }
     }
@@ -549,8 +558,9 @@ struct DiscChunk<'a> {
     r: &'a [f64],
     inv_m: &'a [f64],
     inv_i: &'a [f64],
-    sums: &'a [[f64; 3]],
+    sums: &'a [[f64; 4]],
     hot: &'a mut [HotDisc],
+    wr: &'a mut [f64],
 }
 
 /// Coefficients of one step of the disc update: affine map `M` (row-major), spin of the cell
@@ -565,7 +575,10 @@ struct StepCoeffs {
 /// Damp, advance velocities and positions of one chunk of discs and write the packed copy.
 /// Returns `max |v'|²` of the chunk (NaN if some motion is not finite). Compiled for several
 /// instruction sets and picked at run time; every version runs the same IEEE operations.
-#[multiversion::multiversion(targets("x86_64+avx2"))]
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
+    "x86_64+avx2"
+))]
 fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
     let [m00, m01, m10, m11] = k.m;
     let (spin, alpha, dt) = (k.spin, k.alpha, k.dt);
@@ -577,12 +590,13 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
         &mut c.vy[..n],
         &mut c.om[..n],
     );
-    let (r, inv_m, inv_i, sums, hot) = (
+    let (r, inv_m, inv_i, sums, hot, wr) = (
         &c.r[..n],
         &c.inv_m[..n],
         &c.inv_i[..n],
         &c.sums[..n],
         &mut c.hot[..n],
+        &mut c.wr[..n],
     );
     // Running maxima of `|v'|²` and `|ω|` as bit patterns: for non-negative floats
     // (NaN included, above infinity) the integer order is the float order, and an
@@ -590,7 +604,7 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
     let mut v2_bits = 0u64;
     let mut om_bits = 0u64;
     for l in 0..n {
-        let [mut fx, mut fy, mut tq] = sums[l];
+        let [mut fx, mut fy, mut tq, _] = sums[l];
         tq *= r[l];
         let wf = om[l] - spin;
         fx -= alpha * fx.abs() * sign(vx[l]);
@@ -600,23 +614,18 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
         let vyn = vy[l] + fy * inv_m[l] * dt;
         let omn = om[l] + tq * inv_i[l] * dt;
         let (x0, y0) = (x[l], y[l]);
-        x[l] = m00 * x0 + m01 * y0 + vxn * dt;
-        y[l] = m10 * x0 + m11 * y0 + vyn * dt;
+        let xn = m00 * x0 + m01 * y0 + vxn * dt;
+        let yn = m10 * x0 + m11 * y0 + vyn * dt;
+        x[l] = xn;
+        y[l] = yn;
         vx[l] = vxn;
         vy[l] = vyn;
         om[l] = omn;
+        hot[l] = HotDisc([xn, yn, vxn, vyn]);
+        wr[l] = omn * r[l];
         let v2 = vxn * vxn + vyn * vyn;
         v2_bits = v2_bits.max(v2.abs().to_bits());
         om_bits = om_bits.max(omn.abs().to_bits());
-    }
-    for l in 0..n {
-        hot[l] = HotDisc {
-            x: x[l],
-            y: y[l],
-            vx: vx[l],
-            vy: vy[l],
-            wr: om[l] * r[l],
-        };
     }
     let inf = f64::INFINITY.to_bits();
     if v2_bits < inf && om_bits < inf {
@@ -654,7 +663,7 @@ fn split_chunks<'a>(
 /// zero, in pair order, `+f` for the pairs where the disc is first (`i`) and `−f` (same `ft`)
 /// where it is second (`j`). Bitwise the same sums.
 fn gather(
-    sums: &mut [[f64; 3]],
+    sums: &mut [[f64; 4]],
     base: usize,
     forces: &[PairForce],
     adj_start: &[u32],
@@ -662,13 +671,13 @@ fn gather(
 ) {
     for (l, s) in sums.iter_mut().enumerate() {
         let d = base + l;
-        let mut acc = [0.0f64; 3];
+        let mut acc = [0.0f64; 4];
         for &e in &adj[adj_start[d] as usize..adj_start[d + 1] as usize] {
             let f = &forces[(e & !J_ROLE) as usize];
             if e & J_ROLE == 0 {
-                acc = [acc[0] + f.fx, acc[1] + f.fy, acc[2] + f.ft];
+                acc = [acc[0] + f.fx, acc[1] + f.fy, acc[2] + f.ft, acc[3] + f.fn_];
             } else {
-                acc = [acc[0] - f.fx, acc[1] - f.fy, acc[2] + f.ft];
+                acc = [acc[0] - f.fx, acc[1] - f.fy, acc[2] + f.ft, acc[3] + f.fn_];
             }
         }
         *s = acc;

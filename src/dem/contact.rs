@@ -17,7 +17,9 @@ use crate::math::Mat2;
 
 /// Per-pair result of the last force evaluation: force on `i` (N), tangential force `ft`
 /// (N, along `t`) and normal force `fn ≥ 0` (N; 0 when the pair does not touch).
+/// `#[repr(C)]`: the contact loop treats it as four lanes `[fx, fy, ft, fn]`.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[repr(C)]
 pub struct PairForce {
     pub fx: f64,
     pub fy: f64,
@@ -25,35 +27,39 @@ pub struct PairForce {
     pub fn_: f64,
 }
 
-/// What the contact loop reads of one disc, packed in one cache line: the loop reads discs
-/// by random index, so one line per disc beats six scattered arrays. Rebuilt from the
-/// structure-of-arrays storage before each force evaluation.
-#[derive(Clone, Copy, Debug, Default)]
-#[repr(C, align(64))]
-pub struct HotDisc {
-    pub x: f64,
-    pub y: f64,
-    pub vx: f64,
-    pub vy: f64,
-    /// `ω·r` (m/s).
-    pub wr: f64,
+impl PairForce {
+    #[inline(always)]
+    fn from_lanes(v: [f64; 4]) -> Self {
+        PairForce {
+            fx: v[0],
+            fy: v[1],
+            ft: v[2],
+            fn_: v[3],
+        }
+    }
 }
 
-/// Fill `hot` from the disc arrays.
-pub fn pack_hot(p: &Particles, hot: &mut Vec<HotDisc>) {
+/// Position and fluctuating velocity `[x, y, vx, vy]` (m, m/s) of one disc, packed in 32 bytes
+/// for the contact loop, which reads discs by index and subtracts two of them as one vector.
+/// Rebuilt from the structure-of-arrays storage before each force evaluation, together with
+/// `ω·r` (m/s) in a separate array.
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(32))]
+pub struct HotDisc(pub [f64; 4]);
+
+/// Fill `hot` and `wr` (`ω·r`, m/s) from the disc arrays.
+pub fn pack_hot(p: &Particles, hot: &mut Vec<HotDisc>, wr: &mut Vec<f64>) {
     hot.clear();
-    hot.extend((0..p.len()).map(|k| HotDisc {
-        x: p.x[k],
-        y: p.y[k],
-        vx: p.vx[k],
-        vy: p.vy[k],
-        wr: p.omega[k] * p.r[k],
-    }));
+    hot.extend((0..p.len()).map(|k| HotDisc([p.x[k], p.y[k], p.vx[k], p.vy[k]])));
+    wr.clear();
+    wr.extend((0..p.len()).map(|k| p.omega[k] * p.r[k]));
 }
 
 /// Inputs of one force evaluation that are the same for every pair.
 pub struct Kinematics<'a> {
     pub hot: &'a [HotDisc],
+    /// `ω·r` of every disc (m/s).
+    pub wr: &'a [f64],
     pub cell: &'a PeriodicCell,
     /// Affine velocity gradient of the last step, `(M − I)/dt` (1/s).
     pub lvel: &'a Mat2,
@@ -84,31 +90,50 @@ fn shift_index(sx: i32, sy: i32) -> usize {
     (3 * (sy + 1) + (sx + 1)) as usize
 }
 
-/// The nine image shift vectors `H·S` (m) of the cell, by [`shift_index`].
-fn shift_table(cell: &PeriodicCell) -> [(f64, f64); 9] {
-    std::array::from_fn(|k| cell.shift(k as i32 % 3 - 1, k as i32 / 3 - 1))
+/// The nine image shifts `[H·S, 0, 0]` (m) of the cell, by [`shift_index`], as lanes added to
+/// `[x, y, vx, vy]`.
+fn shift_table(cell: &PeriodicCell) -> [[f64; 4]; 9] {
+    std::array::from_fn(|k| {
+        let (sx, sy) = cell.shift(k as i32 % 3 - 1, k as i32 / 3 - 1);
+        [sx, sy, 0.0, 0.0]
+    })
 }
 
-/// Branch vector `x_j + H·S − x_i` (m) of a pair, with `shift = H·S`. Every reader of the
+/// Relative state of a pair `[(x_j + H·S) − x_i, (y_j + …) − y_i, (vx_j + 0) − vx_i, …]`
+/// (m, m/s): its branch vector and relative fluctuating velocity. Every reader of the
 /// geometry uses this expression, so the contact loop and the contact views agree bitwise.
 #[inline(always)]
-pub fn branch(xi: f64, yi: f64, xj: f64, yj: f64, shift: (f64, f64)) -> (f64, f64) {
-    (xj + shift.0 - xi, yj + shift.1 - yi)
+pub fn relative(a: &HotDisc, b: &HotDisc, shift: &[f64; 4]) -> [f64; 4] {
+    std::array::from_fn(|k| (b.0[k] + shift[k]) - a.0[k])
 }
 
-/// Gathered inputs and results of one block, structure of arrays.
+/// Normal `(nx, ny)` of a branch vector, exactly as the contact loop computes it, and `|d|`
+/// floored at `D_MIN` (m).
+#[inline(always)]
+pub fn normal(dx: f64, dy: f64) -> (f64, f64, f64) {
+    let s = (dx * dx + dy * dy).sqrt();
+    let d = if s > D_MIN { s } else { D_MIN };
+    let inv_d = 1.0 / d;
+    (dx * inv_d, dy * inv_d, d)
+}
+
+/// Force on `i` `(fx, fy)` (N) from the normal force, tangential force and unit normal, exactly
+/// as the contact loop computes it.
+#[inline(always)]
+pub fn force_on_i(fnrm: f64, ft: f64, nx: f64, ny: f64) -> (f64, f64) {
+    (-fnrm * nx - ft * ny, -fnrm * ny + ft * nx)
+}
+
+/// Gathered inputs and results of one block.
 struct Block {
-    dx: [f64; BLOCK],
-    dy: [f64; BLOCK],
-    dvx: [f64; BLOCK],
-    dvy: [f64; BLOCK],
+    /// `relative()` of each pair.
+    rel: [[f64; 4]; BLOCK],
     wsum: [f64; BLOCK],
     kn: [f64; BLOCK],
     rsum: [f64; BLOCK],
     ft: [f64; BLOCK],
-    fnrm: [f64; BLOCK],
-    fx: [f64; BLOCK],
-    fy: [f64; BLOCK],
+    /// `[fx, fy, ft, fn]` of each pair.
+    f: [[f64; 4]; BLOCK],
 }
 
 /// Evaluate forces of the pairs `pairs` (a chunk of the Verlet list), updating their
@@ -118,36 +143,34 @@ struct Block {
 /// Pairs go in blocks of `BLOCK` from the start of the chunk; each pair gets the same IEEE
 /// operations whatever its place (no fused multiply–add), so a pair's force never depends on
 /// the chunking; the stress sum does, and chunks are fixed. With `SCATTER` the per-disc sums
-/// `(Σfx, Σfy, Σft)` are accumulated into `disc` as well, in pair order: `+f` into disc `i`,
-/// `−f` (same `ft`) into disc `j`. A gather over the sorted adjacency reproduces exactly this
-/// order (see `Assembly`), so both are bitwise equal. Compiled for several instruction sets
-/// and picked at run time; every version runs the same IEEE operations.
-#[multiversion::multiversion(targets("x86_64+avx2"))]
+/// `(Σfx, Σfy, Σft, Σfn)` are accumulated into `disc` as well, in pair order: `+f` into disc
+/// `i`, `(−fx, −fy, ft, fn)` into disc `j`. A gather over the sorted adjacency reproduces
+/// exactly this order (see `Assembly`), so both are bitwise equal. Compiled for several
+/// instruction sets and picked at run time; every version runs the same IEEE operations.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
+    "x86_64+avx2"
+))]
 pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     k: &Kinematics<'_>,
     pairs: &[Pair],
     hist: &mut [f64],
     out: &mut [PairForce],
-    disc: &mut [[f64; 3]],
+    disc: &mut [[f64; 4]],
 ) -> [f64; 4] {
-    let hot = k.hot;
+    let (hot, wr) = (k.hot, k.wr);
     let shifts = shift_table(k.cell);
     let lv = k.lvel;
     let (l00, l01, l10, l11) = (lv[(0, 0)], lv[(0, 1)], lv[(1, 0)], lv[(1, 1)]);
     let (kt_dt, mu) = (k.nu_c * k.dt, k.mu);
     let mut acc = [[0.0f64; 4]; 4];
     let mut b = Block {
-        dx: [0.0; BLOCK],
-        dy: [0.0; BLOCK],
-        dvx: [0.0; BLOCK],
-        dvy: [0.0; BLOCK],
+        rel: [[0.0; 4]; BLOCK],
         wsum: [0.0; BLOCK],
         kn: [0.0; BLOCK],
         rsum: [0.0; BLOCK],
         ft: [0.0; BLOCK],
-        fnrm: [0.0; BLOCK],
-        fx: [0.0; BLOCK],
-        fy: [0.0; BLOCK],
+        f: [[0.0; 4]; BLOCK],
     };
     let n = pairs.len().min(hist.len()).min(out.len());
     let mut base = 0;
@@ -160,68 +183,56 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         );
         // 1. Gather the relative geometry and motion (j minus i).
         for (l, p) in q.iter().enumerate() {
-            let (a, c) = (&hot[p.i as usize], &hot[p.j as usize]);
-            let (dx, dy) = branch(a.x, a.y, c.x, c.y, shifts[shift_index(p.sx, p.sy)]);
-            b.dx[l] = dx;
-            b.dy[l] = dy;
-            b.dvx[l] = c.vx - a.vx;
-            b.dvy[l] = c.vy - a.vy;
-            b.wsum[l] = a.wr + c.wr;
+            let (i, j) = (p.i as usize, p.j as usize);
+            b.rel[l] = relative(&hot[i], &hot[j], &shifts[shift_index(p.sx, p.sy)]);
+            b.wsum[l] = wr[i] + wr[j];
             b.kn[l] = p.kn;
             b.rsum[l] = p.rsum;
         }
         b.ft[..len].copy_from_slice(h);
-        // 2. The contact law, lane by lane.
+        // 2. The contact law, lane by lane (lanes past `len` hold stale, finite values).
         for l in 0..BLOCK {
-            let (dx, dy, kn, rsum) = (b.dx[l], b.dy[l], b.kn[l], b.rsum[l]);
-            let d2 = dx * dx + dy * dy;
+            let [dx, dy, dvx, dvy] = b.rel[l];
+            let (kn, rsum) = (b.kn[l], b.rsum[l]);
             // Branch-free: pairs that do not touch get zero force and history.
-            let touch = d2 < rsum * rsum;
-            let s = d2.sqrt();
-            let d = if s > D_MIN { s } else { D_MIN };
-            let inv_d = 1.0 / d;
-            let nx = dx * inv_d;
-            let ny = dy * inv_d;
+            let touch = dx * dx + dy * dy < rsum * rsum;
+            let (nx, ny, d) = normal(dx, dy);
             let fnrm = masked(kn * (rsum - d), touch);
             // Relative velocity of the contact points, tangential component.
-            let rvx = b.dvx[l] + l00 * dx + l01 * dy;
-            let rvy = b.dvy[l] + l10 * dx + l11 * dy;
+            let rvx = dvx + l00 * dx + l01 * dy;
+            let rvy = dvy + l10 * dx + l11 * dy;
             let vt = -rvx * ny + rvy * nx - b.wsum[l];
             let trial = b.ft[l] + kt_dt * kn * vt;
             let cap = mu * fnrm;
             let c = if trial < -cap { -cap } else { trial };
             let c = if c > cap { cap } else { c };
             let ft = masked(c, touch);
+            let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
             b.ft[l] = ft;
-            b.fnrm[l] = fnrm;
-            b.fx[l] = -fnrm * nx - ft * ny;
-            b.fy[l] = -fnrm * ny + ft * nx;
+            b.f[l] = [fx, fy, ft, fnrm];
         }
         // 3. Store and scatter in pair order.
         h.copy_from_slice(&b.ft[..len]);
         for (l, f) in o.iter_mut().enumerate() {
-            *f = PairForce {
-                fx: b.fx[l],
-                fy: b.fy[l],
-                ft: b.ft[l],
-                fn_: b.fnrm[l],
-            };
+            *f = PairForce::from_lanes(b.f[l]);
         }
         if SCATTER {
             for (l, p) in q.iter().enumerate() {
-                let (fx, fy, ft) = (b.fx[l], b.fy[l], b.ft[l]);
+                let f = b.f[l];
                 let a = &mut disc[p.i as usize];
-                *a = [a[0] + fx, a[1] + fy, a[2] + ft];
+                *a = std::array::from_fn(|m| a[m] + f[m]);
+                let fj = [-f[0], -f[1], f[2], f[3]];
                 let c = &mut disc[p.j as usize];
-                *c = [c[0] - fx, c[1] - fy, c[2] + ft];
+                *c = std::array::from_fn(|m| c[m] + fj[m]);
             }
         }
         if WITH_STRESS {
             for l in 0..BLOCK {
                 // Lanes past the end of a short block hold stale values: masked out.
                 let keep = l < len;
-                let (fx, fy) = (masked(b.fx[l], keep), masked(b.fy[l], keep));
-                let (dx, dy) = (masked(b.dx[l], keep), masked(b.dy[l], keep));
+                let [dx, dy, _, _] = b.rel[l];
+                let (fx, fy) = (masked(b.f[l][0], keep), masked(b.f[l][1], keep));
+                let (dx, dy) = (masked(dx, keep), masked(dy, keep));
                 let m = l % 4;
                 acc[0][m] += fx * dx;
                 acc[1][m] += fx * dy;
