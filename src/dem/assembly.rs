@@ -14,7 +14,7 @@
 //! whatever the thread count.
 
 use super::cell::PeriodicCell;
-use super::contact::{evaluate_chunk, pack_hot, HotDisc, Kinematics, PairForce};
+use super::contact::{evaluate_chunk, pack_hot, padded_len, HotDisc, Kinematics, PairForce};
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
 use super::particles::Particles;
@@ -295,6 +295,33 @@ impl Assembly {
         Ok(())
     }
 
+    /// Check a Verlet list that did not come from [`build_pairs`] (deserialized): disc indices
+    /// in range, shifts in `{−1, 0, 1}²`, per-pair arrays and adjacency of matching lengths.
+    fn check_pairs(&self) -> GmResult<()> {
+        let n = self.particles.len();
+        let m = self.pairs.len();
+        let ok_pair = |q: &Pair| {
+            q.i < q.j && (q.j as usize) < n && (-1..=1).contains(&q.sx) && (-1..=1).contains(&q.sy)
+        };
+        let ok = self.pairs.iter().all(ok_pair)
+            && self.hist.len() == m
+            && self.forces.len() == m
+            && self.adj_start.len() == n + 1
+            && self.adj.len() == 2 * m
+            && self.adj.iter().all(|&e| ((e & !J_ROLE) as usize) < m)
+            && self.adj_start.windows(2).all(|w| w[0] <= w[1])
+            && self.adj_start[n] as usize == self.adj.len()
+            && self.chunk_ends.last().copied().unwrap_or(0) == m;
+        if ok {
+            Ok(())
+        } else {
+            Err(GmError::new(
+                crate::error::ErrorKind::CorruptData,
+                "RVE state: inconsistent Verlet list",
+            ))
+        }
+    }
+
     fn needs_rebuild(&self) -> bool {
         let m = self.cell.h * self.h_build_inv - Mat2::identity();
         2.0 * self.disp_bound + m.norm() * self.reach >= self.skin
@@ -321,7 +348,7 @@ impl Assembly {
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let n = self.particles.len();
         self.disc_sums.clear();
-        self.disc_sums.resize(n, [0.0; 4]);
+        self.disc_sums.resize(padded_len(n), [0.0; 4]);
         let work = split_chunks(
             &self.chunk_ends,
             &self.pairs,
@@ -335,7 +362,7 @@ impl Assembly {
                 .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
             let (forces, adj_start, adj) = (&self.forces, &self.adj_start, &self.adj);
-            self.disc_sums
+            self.disc_sums[..n]
                 .par_chunks_mut(DISC_CHUNK)
                 .enumerate()
                 .for_each(|(c, sums)| gather(sums, c * DISC_CHUNK, forces, adj_start, adj));
@@ -371,10 +398,13 @@ impl Assembly {
     }
 
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
-        if self.disc_sums.len() != self.particles.len() {
-            // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
-            let mut sums = vec![[0.0; 4]; self.particles.len()];
-            gather(&mut sums, 0, &self.forces, &self.adj_start, &self.adj);
+        let n = self.particles.len();
+        if self.disc_sums.len() != padded_len(n) {
+            // Fresh from deserialization: check the list, rebuild the disc sums from the saved
+            // pair forces.
+            self.check_pairs()?;
+            let mut sums = vec![[0.0; 4]; padded_len(n)];
+            gather(&mut sums[..n], 0, &self.forces, &self.adj_start, &self.adj);
             self.disc_sums = sums;
         }
         let dt = self.dt;
@@ -405,8 +435,8 @@ impl Assembly {
         let dt = self.dt;
         let alpha = self.contact.damping;
         let n = self.particles.len();
-        self.hot.resize(n, HotDisc::default());
-        self.wr.resize(n, 0.0);
+        self.hot.resize(padded_len(n), HotDisc::default());
+        self.wr.resize(padded_len(n), 0.0);
         let sums = &self.disc_sums;
         let p = &mut self.particles;
         let k = StepCoeffs {

@@ -47,18 +47,22 @@ impl PairForce {
 #[repr(C, align(32))]
 pub struct HotDisc(pub [f64; 4]);
 
-/// Fill `hot` and `wr` (`ω·r`, m/s) from the disc arrays.
+/// Fill `hot` and `wr` (`ω·r`, m/s) from the disc arrays, padded to [`padded_len`].
 pub fn pack_hot(p: &Particles, hot: &mut Vec<HotDisc>, wr: &mut Vec<f64>) {
+    let len = padded_len(p.len());
     hot.clear();
     hot.extend((0..p.len()).map(|k| HotDisc([p.x[k], p.y[k], p.vx[k], p.vy[k]])));
+    hot.resize(len, HotDisc::default());
     wr.clear();
     wr.extend((0..p.len()).map(|k| p.omega[k] * p.r[k]));
+    wr.resize(len, 0.0);
 }
 
 /// Inputs of one force evaluation that are the same for every pair.
 pub struct Kinematics<'a> {
+    /// Packed disc state, [`padded_len`] long.
     pub hot: &'a [HotDisc],
-    /// `ω·r` of every disc (m/s).
+    /// `ω·r` of every disc (m/s), as long as `hot`.
     pub wr: &'a [f64],
     pub cell: &'a PeriodicCell,
     /// Affine velocity gradient of the last step, `(M − I)/dt` (1/s).
@@ -84,43 +88,49 @@ fn masked(v: f64, keep: bool) -> f64 {
     f64::from_bits(v.to_bits() & (keep as u64).wrapping_neg())
 }
 
-/// Index of the image shift `(sx, sy) ∈ {−1, 0, 1}²` in [`shift_table`].
+/// Index of the image shift `(sx, sy) ∈ {−1, 0, 1}²` in [`shift_table`]: the low two bits of
+/// each component (always below 16, so the lookup needs no bounds check).
 #[inline(always)]
 fn shift_index(sx: i32, sy: i32) -> usize {
-    (3 * (sy + 1) + (sx + 1)) as usize
+    (((sy & 3) << 2) | (sx & 3)) as usize
 }
 
-/// The nine image shifts `[H·S, 0, 0]` (m) of the cell, by [`shift_index`], as lanes added to
-/// `[x, y, vx, vy]`.
-fn shift_table(cell: &PeriodicCell) -> [[f64; 4]; 9] {
+/// The image shifts `[H·S, 0, 0]` (m) of the cell by [`shift_index`], as lanes added to
+/// `[x, y, vx, vy]` (codes that no shift in `{−1, 0, 1}²` produces hold zeros).
+fn shift_table(cell: &PeriodicCell) -> [[f64; 4]; 16] {
+    let comp = |c: usize| [0, 1, 0, -1][c & 3];
     std::array::from_fn(|k| {
-        let (sx, sy) = cell.shift(k as i32 % 3 - 1, k as i32 / 3 - 1);
+        let (sx, sy) = cell.shift(comp(k), comp(k >> 2));
         [sx, sy, 0.0, 0.0]
     })
 }
 
+/// Length of the per-disc scratch arrays for `n` discs: a power of two, so that the contact
+/// loop can index them with `k & (len − 1)` and no bounds check. Entries past `n` are unused.
+pub fn padded_len(n: usize) -> usize {
+    n.max(1).next_power_of_two()
+}
+
 /// Relative state of a pair `[(x_j + H·S) − x_i, (y_j + …) − y_i, (vx_j + 0) − vx_i, …]`
-/// (m, m/s): its branch vector and relative fluctuating velocity. Every reader of the
-/// geometry uses this expression, so the contact loop and the contact views agree bitwise.
+/// (m, m/s): its branch vector and relative fluctuating velocity (the branch vector is the
+/// same expression as in `Assembly::for_each_contact`).
 #[inline(always)]
-pub fn relative(a: &HotDisc, b: &HotDisc, shift: &[f64; 4]) -> [f64; 4] {
+fn relative(a: &HotDisc, b: &HotDisc, shift: &[f64; 4]) -> [f64; 4] {
     std::array::from_fn(|k| (b.0[k] + shift[k]) - a.0[k])
 }
 
-/// Normal `(nx, ny)` of a branch vector, exactly as the contact loop computes it, and `|d|`
-/// floored at `D_MIN` (m).
+/// Unit normal `(nx, ny)` of a branch vector (m) and `|d|` floored at `D_MIN` (m).
 #[inline(always)]
-pub fn normal(dx: f64, dy: f64) -> (f64, f64, f64) {
+fn normal(dx: f64, dy: f64) -> (f64, f64, f64) {
     let s = (dx * dx + dy * dy).sqrt();
     let d = if s > D_MIN { s } else { D_MIN };
     let inv_d = 1.0 / d;
     (dx * inv_d, dy * inv_d, d)
 }
 
-/// Force on `i` `(fx, fy)` (N) from the normal force, tangential force and unit normal, exactly
-/// as the contact loop computes it.
+/// Force on `i` `(fx, fy)` (N) from the normal force, tangential force (N) and unit normal.
 #[inline(always)]
-pub fn force_on_i(fnrm: f64, ft: f64, nx: f64, ny: f64) -> (f64, f64) {
+fn force_on_i(fnrm: f64, ft: f64, nx: f64, ny: f64) -> (f64, f64) {
     (-fnrm * nx - ft * ny, -fnrm * ny + ft * nx)
 }
 
@@ -145,7 +155,9 @@ struct Block {
 /// the chunking; the stress sum does, and chunks are fixed. With `SCATTER` the per-disc sums
 /// `(Σfx, Σfy, Σft, Σfn)` are accumulated into `disc` as well, in pair order: `+f` into disc
 /// `i`, `(−fx, −fy, ft, fn)` into disc `j`. A gather over the sorted adjacency reproduces
-/// exactly this order (see `Assembly`), so both are bitwise equal. Compiled for several
+/// exactly this order (see `Assembly`), so both are bitwise equal. `k.hot`, `k.wr` and (with
+/// `SCATTER`) `disc` must have the same power-of-two length above every disc index of the
+/// pairs (see [`padded_len`]). Compiled for several
 /// instruction sets and picked at run time; every version runs the same IEEE operations.
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
@@ -158,7 +170,12 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     out: &mut [PairForce],
     disc: &mut [[f64; 4]],
 ) -> [f64; 4] {
-    let (hot, wr) = (k.hot, k.wr);
+    let len = k.hot.len();
+    assert!(len.is_power_of_two() && k.wr.len() == len && (!SCATTER || disc.len() == len));
+    // Slices of exactly `mask + 1` entries: `index & mask` needs no bounds check.
+    let mask = len - 1;
+    let (hot, wr) = (&k.hot[..=mask], &k.wr[..=mask]);
+    let disc = if SCATTER { &mut disc[..=mask] } else { disc };
     let shifts = shift_table(k.cell);
     let lv = k.lvel;
     let (l00, l01, l10, l11) = (lv[(0, 0)], lv[(0, 1)], lv[(1, 0)], lv[(1, 1)]);
@@ -183,6 +200,8 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         );
         // 1. Gather the relative geometry and motion (j minus i).
         for (l, p) in q.iter().enumerate() {
+            // Bounds-checked on purpose: without the checks the compiler turns this loop into
+            // vector gathers, which are slower than the scalar loads.
             let (i, j) = (p.i as usize, p.j as usize);
             b.rel[l] = relative(&hot[i], &hot[j], &shifts[shift_index(p.sx, p.sy)]);
             b.wsum[l] = wr[i] + wr[j];
@@ -219,10 +238,10 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         if SCATTER {
             for (l, p) in q.iter().enumerate() {
                 let f = b.f[l];
-                let a = &mut disc[p.i as usize];
+                let a = &mut disc[p.i as usize & mask];
                 *a = std::array::from_fn(|m| a[m] + f[m]);
                 let fj = [-f[0], -f[1], f[2], f[3]];
-                let c = &mut disc[p.j as usize];
+                let c = &mut disc[p.j as usize & mask];
                 *c = std::array::from_fn(|m| c[m] + fj[m]);
             }
         }
