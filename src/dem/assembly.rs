@@ -14,7 +14,9 @@
 //! whatever the thread count.
 
 use super::cell::PeriodicCell;
-use super::contact::{evaluate_chunk, pack_hot, padded_len, HotDisc, Kinematics, PairForce};
+use super::contact::{
+    evaluate_chunk, pack_hot, padded_len, pair_state, HotDisc, Kinematics, PairForce,
+};
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
 use super::particles::Particles;
@@ -31,7 +33,9 @@ const DISC_CHUNK: usize = 1024;
 /// Below this many pairs the step runs on the calling thread even when threads > 1.
 pub const PARALLEL_MIN_PAIRS: usize = 4 * PAIR_CHUNK;
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
+/// Serialized as [`AssemblyWire`] (the pair forces are written out for readers of the file and
+/// derived again from the geometry on loading).
+#[derive(Clone, Debug)]
 pub struct Assembly {
     pub particles: Particles,
     pub cell: PeriodicCell,
@@ -46,8 +50,11 @@ pub struct Assembly {
     /// Verlet skin (m).
     pub skin: f64,
     pairs: Vec<Pair>,
+    /// Tangential force of every pair (N): its history, and with the geometry everything the
+    /// other readers of the pair forces need (see [`Self::pair_force`]).
     hist: Vec<f64>,
-    forces: Vec<PairForce>,
+    /// Scratch of the parallel path: every pair's forces for the per-disc gather.
+    par_forces: Vec<PairForce>,
     /// For disc `k`, `adj[adj_start[k]..adj_start[k+1]]` lists its pairs; the top bit marks
     /// the pairs where it is the second disc `j`.
     adj_start: Vec<u32>,
@@ -55,15 +62,12 @@ pub struct Assembly {
     /// End index of each work chunk of the Verlet list; chunks hold about `PAIR_CHUNK` pairs
     /// and never split the pairs of one first disc `i`.
     chunk_ends: Vec<usize>,
-    /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft)` (N), in adjacency order.
-    /// Derived from `forces`; not saved (a gather rebuilds it bitwise).
-    #[serde(skip)]
+    /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
+    /// order, [`padded_len`] long. Not saved (a gather over the pair forces rebuilds it bitwise).
     disc_sums: Vec<[f64; 4]>,
     /// Scratch: packed copy of the disc kinematics for the contact loop.
-    #[serde(skip)]
     hot: Vec<HotDisc>,
     /// Scratch: `ω·r` of every disc (m/s), for the contact loop.
-    #[serde(skip)]
     wr: Vec<f64>,
     h_build_inv: Mat2,
     /// Largest centre distance a pair can have and still need the list: `2 r_max + skin` (m).
@@ -75,20 +79,111 @@ pub struct Assembly {
     pub steps: u64,
     /// Verlet-list rebuilds over the assembly's life.
     pub rebuilds: u64,
-    /// Run the step on the current rayon pool when `> 1` (results do not depend on it).
-    #[serde(skip, default = "one")]
+    /// Run the step on the current rayon pool when `> 1` (results do not depend on it; not
+    /// saved, 1 after loading).
     pub threads: usize,
-    /// Smallest Verlet list for which the step runs in parallel (results do not depend on it).
-    #[serde(skip, default = "parallel_min_pairs")]
+    /// Smallest Verlet list for which the step runs in parallel (results do not depend on it;
+    /// not saved).
     pub parallel_min_pairs: usize,
 }
 
-fn one() -> usize {
-    1
+/// The saved form of an [`Assembly`] (field names and order are the file format).
+#[derive(Serialize, Deserialize)]
+struct AssemblyWire<P, C, Q, H, F, U, E, M> {
+    particles: P,
+    cell: C,
+    contact: ContactParams,
+    integration: IntegrationParams,
+    thickness: f64,
+    density: f64,
+    dt: f64,
+    skin: f64,
+    pairs: Q,
+    hist: H,
+    /// Forces of every pair at the saved positions; read but not used on loading (derived
+    /// again from the geometry and the tangential forces).
+    forces: F,
+    adj_start: U,
+    adj: U,
+    chunk_ends: E,
+    h_build_inv: M,
+    reach: f64,
+    disp_bound: f64,
+    lvel: M,
+    steps: u64,
+    rebuilds: u64,
 }
 
-fn parallel_min_pairs() -> usize {
-    PARALLEL_MIN_PAIRS
+impl Serialize for Assembly {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let forces: Vec<PairForce> = (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
+        AssemblyWire {
+            particles: &self.particles,
+            cell: &self.cell,
+            contact: self.contact.clone(),
+            integration: self.integration.clone(),
+            thickness: self.thickness,
+            density: self.density,
+            dt: self.dt,
+            skin: self.skin,
+            pairs: &self.pairs,
+            hist: &self.hist,
+            forces,
+            adj_start: &self.adj_start,
+            adj: &self.adj,
+            chunk_ends: &self.chunk_ends,
+            h_build_inv: &self.h_build_inv,
+            reach: self.reach,
+            disp_bound: self.disp_bound,
+            lvel: &self.lvel,
+            steps: self.steps,
+            rebuilds: self.rebuilds,
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Assembly {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        type Owned = AssemblyWire<
+            Particles,
+            PeriodicCell,
+            Vec<Pair>,
+            Vec<f64>,
+            Vec<PairForce>,
+            Vec<u32>,
+            Vec<usize>,
+            Mat2,
+        >;
+        let w = Owned::deserialize(d)?;
+        Ok(Assembly {
+            particles: w.particles,
+            cell: w.cell,
+            contact: w.contact,
+            integration: w.integration,
+            thickness: w.thickness,
+            density: w.density,
+            dt: w.dt,
+            skin: w.skin,
+            pairs: w.pairs,
+            hist: w.hist,
+            par_forces: Vec::new(),
+            adj_start: w.adj_start,
+            adj: w.adj,
+            chunk_ends: w.chunk_ends,
+            disc_sums: Vec::new(),
+            hot: Vec::new(),
+            wr: Vec::new(),
+            h_build_inv: w.h_build_inv,
+            reach: w.reach,
+            disp_bound: w.disp_bound,
+            lvel: w.lvel,
+            steps: w.steps,
+            rebuilds: w.rebuilds,
+            threads: 1,
+            parallel_min_pairs: PARALLEL_MIN_PAIRS,
+        })
+    }
 }
 
 const J_ROLE: u32 = 1 << 31;
@@ -147,7 +242,7 @@ impl Assembly {
             skin,
             pairs: Vec::new(),
             hist: Vec::new(),
-            forces: Vec::new(),
+            par_forces: Vec::new(),
             adj_start: Vec::new(),
             adj: Vec::new(),
             chunk_ends: Vec::new(),
@@ -183,6 +278,10 @@ impl Assembly {
     /// `kn` of every pair and the time step.
     pub fn set_contact(&mut self, contact: ContactParams) -> GmResult<()> {
         contact.validate()?;
+        // Normal forces of the last evaluation, before `kn` changes.
+        let fns: Vec<f64> = (0..self.pairs.len())
+            .map(|p| self.pair_force(p).fn_)
+            .collect();
         let scale = contact.ec / self.contact.ec;
         self.contact = contact;
         for q in &mut self.pairs {
@@ -190,8 +289,8 @@ impl Assembly {
         }
         self.dt = self.critical_dt() * self.integration.dt_factor;
         let mu = self.contact.mu();
-        for (h, f) in self.hist.iter_mut().zip(&self.forces) {
-            let cap = mu * f.fn_;
+        for (h, f) in self.hist.iter_mut().zip(fns) {
+            let cap = mu * f;
             if h.abs() > cap {
                 *h = cap.copysign(*h);
             }
@@ -215,7 +314,7 @@ impl Assembly {
             + self.hist.capacity();
         8 * f64s
             + self.pairs.capacity() * std::mem::size_of::<Pair>()
-            + self.forces.capacity() * std::mem::size_of::<PairForce>()
+            + self.par_forces.capacity() * std::mem::size_of::<PairForce>()
             + 4 * (self.adj.capacity() + self.adj_start.capacity())
     }
 
@@ -226,7 +325,9 @@ impl Assembly {
 
     /// Number of touching pairs.
     pub fn contact_count(&self) -> usize {
-        self.forces.iter().filter(|f| f.fn_ > 0.0).count()
+        (0..self.pairs.len())
+            .filter(|&p| self.pair_force(p).fn_ > 0.0)
+            .count()
     }
 
     /// Zero every fluctuating velocity.
@@ -254,7 +355,7 @@ impl Assembly {
             .iter()
             .map(|q| old.get(&(q.i, q.j, q.sx, q.sy)).copied().unwrap_or(0.0))
             .collect();
-        self.forces = vec![PairForce::default(); pairs.len()];
+        self.par_forces.clear();
         let n = self.particles.len();
         let mut start = vec![0u32; n + 1];
         for q in &pairs {
@@ -305,7 +406,6 @@ impl Assembly {
         };
         let ok = self.pairs.iter().all(ok_pair)
             && self.hist.len() == m
-            && self.forces.len() == m
             && self.adj_start.len() == n + 1
             && self.adj.len() == 2 * m
             && self.adj.iter().all(|&e| ((e & !J_ROLE) as usize) < m)
@@ -349,11 +449,17 @@ impl Assembly {
         let n = self.particles.len();
         self.disc_sums.clear();
         self.disc_sums.resize(padded_len(n), [0.0; 4]);
+        // Only the parallel path writes the pair forces (for its gather).
+        self.par_forces.clear();
+        if parallel {
+            self.par_forces
+                .resize(self.pairs.len(), PairForce::default());
+        }
         let work = split_chunks(
             &self.chunk_ends,
             &self.pairs,
             &mut self.hist,
-            &mut self.forces,
+            &mut self.par_forces,
         );
         let chunks: Vec<[f64; 4]> = if parallel {
             // Pair forces in parallel, then each disc gathers its pairs in pair order.
@@ -361,7 +467,7 @@ impl Assembly {
                 .into_par_iter()
                 .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
-            let (forces, adj_start, adj) = (&self.forces, &self.adj_start, &self.adj);
+            let (forces, adj_start, adj) = (&self.par_forces, &self.adj_start, &self.adj);
             self.disc_sums[..n]
                 .par_chunks_mut(DISC_CHUNK)
                 .enumerate()
@@ -403,8 +509,10 @@ impl Assembly {
             // Fresh from deserialization: check the list, rebuild the disc sums from the saved
             // pair forces.
             self.check_pairs()?;
+            let forces: Vec<PairForce> =
+                (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
             let mut sums = vec![[0.0; 4]; padded_len(n)];
-            gather(&mut sums[..n], 0, &self.forces, &self.adj_start, &self.adj);
+            gather(&mut sums[..n], 0, &forces, &self.adj_start, &self.adj);
             self.disc_sums = sums;
         }
         let dt = self.dt;
@@ -507,7 +615,7 @@ impl Assembly {
         let mut out = vec![[0.0; 3]; n];
         for (k, o) in out.iter_mut().enumerate() {
             for &e in &self.adj[self.adj_start[k] as usize..self.adj_start[k + 1] as usize] {
-                let f = &self.forces[(e & !J_ROLE) as usize];
+                let f = self.pair_force((e & !J_ROLE) as usize);
                 let s = if e & J_ROLE == 0 { 1.0 } else { -1.0 };
                 o[0] += s * f.fx;
                 o[1] += s * f.fy;
@@ -517,22 +625,41 @@ impl Assembly {
         out
     }
 
+    /// Branch vector `(dx, dy)` (m), unit normal `(nx, ny)` and forces of pair `k` at the current
+    /// positions: the same operations as the contact loop on the same inputs (positions, cell,
+    /// `kn`, `rsum`, tangential force), so bitwise what the last evaluation produced.
+    fn pair_geometry_force(&self, k: usize) -> ([f64; 4], PairForce) {
+        let q = &self.pairs[k];
+        let p = &self.particles;
+        let (i, j) = (q.i as usize, q.j as usize);
+        pair_state(
+            [p.x[i], p.y[i]],
+            [p.x[j], p.y[j]],
+            self.cell.shift(q.sx, q.sy),
+            q.kn,
+            q.rsum,
+            self.hist[k],
+        )
+    }
+
+    /// Forces of pair `k` from its last evaluation (see [`Self::pair_geometry_force`]).
+    fn pair_force(&self, k: usize) -> PairForce {
+        self.pair_geometry_force(k).1
+    }
+
     /// Visit every touching pair in list order.
     pub fn for_each_contact(&self, mut visit: impl FnMut(&ContactView)) {
         let mu = self.contact.mu();
-        let p = &self.particles;
-        for (q, f) in self.pairs.iter().zip(&self.forces) {
+        for (k, q) in self.pairs.iter().enumerate() {
+            let (g, f) = self.pair_geometry_force(k);
             if f.fn_ <= 0.0 {
                 continue;
             }
-            let (i, j) = (q.i as usize, q.j as usize);
-            let (shx, shy) = self.cell.shift(q.sx, q.sy);
-            let dx = p.x[j] + shx - p.x[i];
-            let dy = p.y[j] + shy - p.y[i];
+            let (dx, dy) = (g[0], g[1]);
             let d = (dx * dx + dy * dy).sqrt();
             visit(&ContactView {
-                i,
-                j,
+                i: q.i as usize,
+                j: q.j as usize,
                 d: [dx, dy],
                 n: [dx / d, dy / d],
                 fn_: f.fn_,
@@ -679,7 +806,9 @@ fn split_chunks<'a>(
         let len = end - start;
         let (q, q_rest) = pairs.split_at(len);
         let (h, h_rest) = std::mem::take(&mut hist).split_at_mut(len);
-        let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(len);
+        // The serial path passes no force array: empty slices for it.
+        let f_len = len.min(forces.len());
+        let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(f_len);
         out.push((q, h, f));
         pairs = q_rest;
         hist = h_rest;

@@ -134,6 +134,37 @@ fn force_on_i(fnrm: f64, ft: f64, nx: f64, ny: f64) -> (f64, f64) {
     (-fnrm * nx - ft * ny, -fnrm * ny + ft * nx)
 }
 
+/// Branch vector and unit normal `[dx, dy, nx, ny]` (m, –) and forces of one pair from the
+/// centres of its discs `xi`, `xj` (m), the image shift `H·S` (m), `kn` (N/m), `rsum` (m) and
+/// the tangential force `ft` (N) its last evaluation stored: the operations of the contact
+/// loop, so bitwise the force that evaluation produced when the positions are those it saw.
+pub fn pair_state(
+    xi: [f64; 2],
+    xj: [f64; 2],
+    shift: (f64, f64),
+    kn: f64,
+    rsum: f64,
+    ft: f64,
+) -> ([f64; 4], PairForce) {
+    let a = HotDisc([xi[0], xi[1], 0.0, 0.0]);
+    let b = HotDisc([xj[0], xj[1], 0.0, 0.0]);
+    let [dx, dy, _, _] = relative(&a, &b, &[shift.0, shift.1, 0.0, 0.0]);
+    let touch = dx * dx + dy * dy < rsum * rsum;
+    let (nx, ny, d) = normal(dx, dy);
+    let fnrm = masked(kn * (rsum - d), touch);
+    let ft = masked(ft, touch);
+    let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
+    (
+        [dx, dy, nx, ny],
+        PairForce {
+            fx,
+            fy,
+            ft,
+            fn_: fnrm,
+        },
+    )
+}
+
 /// Gathered inputs and results of one block.
 struct Block {
     /// `relative()` of each pair.
@@ -147,7 +178,7 @@ struct Block {
 }
 
 /// Evaluate forces of the pairs `pairs` (a chunk of the Verlet list), updating their
-/// tangential history `hist` and writing `out`. Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy)
+/// tangential history `hist` and (without `SCATTER`) writing every pair's forces to `out`. Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy)
 /// when `WITH_STRESS`, else zeros.
 ///
 /// Pairs go in blocks of `BLOCK` from the start of the chunk; each pair gets the same IEEE
@@ -189,15 +220,11 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         ft: [0.0; BLOCK],
         f: [[0.0; 4]; BLOCK],
     };
-    let n = pairs.len().min(hist.len()).min(out.len());
+    let n = pairs.len().min(hist.len());
     let mut base = 0;
     while base < n {
         let len = (n - base).min(BLOCK);
-        let (q, h, o) = (
-            &pairs[base..base + len],
-            &mut hist[base..base + len],
-            &mut out[base..base + len],
-        );
+        let (q, h) = (&pairs[base..base + len], &mut hist[base..base + len]);
         // 1. Gather the relative geometry and motion (j minus i).
         for (l, p) in q.iter().enumerate() {
             // Bounds-checked on purpose: without the checks the compiler turns this loop into
@@ -232,8 +259,10 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         }
         // 3. Store and scatter in pair order.
         h.copy_from_slice(&b.ft[..len]);
-        for (l, f) in o.iter_mut().enumerate() {
-            *f = PairForce::from_lanes(b.f[l]);
+        if !SCATTER {
+            for (l, f) in out[base..base + len].iter_mut().enumerate() {
+                *f = PairForce::from_lanes(b.f[l]);
+            }
         }
         if SCATTER {
             for (l, p) in q.iter().enumerate() {
