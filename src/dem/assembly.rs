@@ -299,8 +299,9 @@ impl Assembly {
         Ok(())
     }
 
-    /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, history, forces,
-    /// adjacency.
+    /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, history, the pair
+    /// forces of the parallel path (empty on one thread), adjacency. The per-step scratch
+    /// (packed disc copy, disc sums) is not counted.
     pub fn heap_bytes(&self) -> usize {
         let p = &self.particles;
         let f64s = p.x.capacity()
