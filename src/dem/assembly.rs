@@ -450,11 +450,13 @@ impl Assembly {
         let n = self.particles.len();
         self.disc_sums.clear();
         self.disc_sums.resize(padded_len(n), [0.0; 4]);
-        // Only the parallel path writes the pair forces (for its gather).
-        self.par_forces.clear();
+        // Only the parallel path writes the pair forces (for its gather); it overwrites every
+        // entry, so the array is only resized (not cleared every step).
         if parallel {
             self.par_forces
                 .resize(self.pairs.len(), PairForce::default());
+        } else {
+            self.par_forces.clear();
         }
         let work = split_chunks(
             &self.chunk_ends,
