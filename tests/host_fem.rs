@@ -66,8 +66,48 @@ fn banded_lu_solves_a_nonsymmetric_system() {
 /// strain and stress, with the interior residual at round-off.
 #[test]
 fn q1_patch_test_through_the_abi() {
+    patch_test(q1::Formulation::Full);
+}
+
+/// The same patch test with the mean-dilatation (B-bar) operator.
+#[test]
+fn q1_bbar_patch_test_through_the_abi() {
+    patch_test(q1::Formulation::Bbar);
+}
+
+/// B-bar keeps each Gauss point's deviatoric strain and shear and replaces its in-plane
+/// volumetric strain by the element's area average, for any nodal displacement.
+#[test]
+fn bbar_strain_is_the_mean_dilatation_split() {
+    let xy = [[0.0, 0.0], [0.021, 0.003], [0.018, 0.026], [-0.002, 0.019]];
+    let full = q1::element_gauss_with(&xy, q1::Formulation::Full).unwrap();
+    let bbar = q1::element_gauss_with(&xy, q1::Formulation::Bbar).unwrap();
+    let ue: [f64; 8] = std::array::from_fn(|k| 1e-4 * ((3 * k + 1) as f64).sin());
+    let ef: Vec<[f64; 3]> = full.iter().map(|g| q1::strain(g, &ue)).collect();
+    let eb: Vec<[f64; 3]> = bbar.iter().map(|g| q1::strain(g, &ue)).collect();
+    let area: f64 = full.iter().map(|g| g.wdet).sum();
+    let mean_v: f64 = (0..4)
+        .map(|g| full[g].wdet * (ef[g][0] + ef[g][1]))
+        .sum::<f64>()
+        / area;
+    let spread = (0..4)
+        .map(|g| (ef[g][0] + ef[g][1] - mean_v).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        spread > 1e-6,
+        "the field must vary in the element for the test to bite"
+    );
+    for g in 0..4 {
+        assert!((eb[g][0] + eb[g][1] - mean_v).abs() < 1e-15);
+        assert!(((eb[g][0] - eb[g][1]) - (ef[g][0] - ef[g][1])).abs() < 1e-15);
+        assert_eq!(eb[g][2], ef[g][2]);
+    }
+}
+
+fn patch_test(formulation: q1::Formulation) {
     let text = preset("elastic");
-    let sc = scene::Scene::from_toml(&text).unwrap();
+    let mut sc = scene::Scene::from_toml(&text).unwrap();
+    sc.mesh.element = formulation;
     let mut m = mesh::Mesh::new(4, 5, 0.1, 0.2);
     let (hx, hy) = (0.1 / 4.0, 0.2 / 5.0);
     for j in 1..5 {
@@ -465,4 +505,23 @@ fn resume_is_identical_elastic() {
 #[test]
 fn resume_is_identical_drucker_prager() {
     resume_is_identical("drucker-prager", 5);
+}
+
+/// Every built-in preset is a valid scene whose mesh builds, and the seeded variant differs from
+/// `fast` only in how the points get their packing.
+#[test]
+fn presets_parse_and_fast_seeded_is_fast_with_seeded_points() {
+    for (name, text) in scene::PRESETS {
+        let sc = scene::Scene::from_toml(text).unwrap_or_else(|e| panic!("preset {name}: {e}"));
+        solver::Fem::new(&sc).unwrap_or_else(|e| panic!("preset {name}: {e}"));
+    }
+    let fast = scene::Scene::from_toml(&preset("fast")).unwrap();
+    let seeded = scene::Scene::from_toml(&preset("fast-seeded")).unwrap();
+    let law = |s: &scene::Scene| s.material["law"].as_table().unwrap().clone();
+    let (mut a, b) = (law(&fast), law(&seeded));
+    assert_eq!(a["points"].as_str(), Some("identical"));
+    assert_eq!(b["points"].as_str(), Some("seeded"));
+    a.insert("points".into(), b["points"].clone());
+    assert_eq!(a, b);
+    assert_eq!(format!("{:?}", fast.solver), format!("{:?}", seeded.solver));
 }

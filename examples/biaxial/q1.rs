@@ -2,6 +2,25 @@
 //!
 //! Strain is small and in Voigt form (xx, yy, xy) with engineering shear `γxy = ∂ux/∂y + ∂uy/∂x`;
 //! element dofs are ordered `[ux0, uy0, ux1, uy1, …]`. Thickness is 1 m: forces are N per m.
+//!
+//! Two strain operators: the standard one (`B`, full 2×2 integration) and the mean-dilatation
+//! one (`B̄`, Hughes' B-bar in its 2D form): the in-plane volumetric strain `εxx + εyy` at each
+//! Gauss point is replaced by its element average, the deviatoric part and the shear are kept,
+//! i.e. `ε̄xx = εxx + ½(ε̄v − εv)`, `ε̄yy = εyy + ½(ε̄v − εv)`. It removes the volumetric
+//! locking of full integration for (nearly) isochoric or dilatant plastic flow, which otherwise
+//! stiffens the inclined kinematics of a shear band; it passes the patch test. Internal forces
+//! and stiffness use the same operator (`B̄ᵀσ`, `B̄ᵀDB̄`), so Newton stays consistent.
+
+/// Which strain operator the elements use.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Formulation {
+    /// Standard Q1 with full 2×2 integration.
+    #[default]
+    Full,
+    /// Mean-dilatation (B-bar) Q1, still 2×2 Gauss points.
+    Bbar,
+}
 
 /// Natural coordinates of the element nodes (counter-clockwise from (-1, -1)).
 pub const NODE_XI: [[f64; 2]; 4] = [[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]];
@@ -26,16 +45,23 @@ pub fn shape(xi: f64, eta: f64) -> [f64; 4] {
 pub struct GaussData {
     /// `dN_a/dx`, `dN_a/dy`.
     pub dn: [[f64; 2]; 4],
+    /// Strain operator (3 × 8, Voigt rows xx, yy, xy; element dof columns): `B` or `B̄`.
+    pub b: [[f64; 8]; 3],
     /// `det J · w` (m², thickness 1).
     pub wdet: f64,
     /// Physical position (m).
     pub x: [f64; 2],
 }
 
-/// Gauss data of an element with node coordinates `xy`. Errors on a non-positive Jacobian.
-pub fn element_gauss(xy: &[[f64; 2]; 4]) -> Result<[GaussData; 4], String> {
+/// Gauss data of an element with node coordinates `xy` and strain operator `formulation`.
+/// Errors on a non-positive Jacobian.
+pub fn element_gauss_with(
+    xy: &[[f64; 2]; 4],
+    formulation: Formulation,
+) -> Result<[GaussData; 4], String> {
     let mut out = [GaussData {
         dn: [[0.0; 2]; 4],
+        b: [[0.0; 8]; 3],
         wdet: 0.0,
         x: [0.0; 2],
     }; 4];
@@ -73,42 +99,59 @@ pub fn element_gauss(xy: &[[f64; 2]; 4]) -> Result<[GaussData; 4], String> {
         }
         out[g].wdet = det;
     }
+    // element-averaged derivatives for the mean dilatation
+    let area: f64 = out.iter().map(|g| g.wdet).sum();
+    let mut bar = [[0.0; 2]; 4];
+    for g in &out {
+        for a in 0..4 {
+            for i in 0..2 {
+                bar[a][i] += g.wdet * g.dn[a][i] / area;
+            }
+        }
+    }
+    for g in out.iter_mut() {
+        for a in 0..4 {
+            let (bx, by) = (g.dn[a][0], g.dn[a][1]);
+            g.b[0][2 * a] = bx;
+            g.b[1][2 * a + 1] = by;
+            g.b[2][2 * a] = by;
+            g.b[2][2 * a + 1] = bx;
+            if formulation == Formulation::Bbar {
+                // ½(ε̄v − εv) added to εxx and εyy
+                let cx = 0.5 * (bar[a][0] - bx);
+                let cy = 0.5 * (bar[a][1] - by);
+                g.b[0][2 * a] += cx;
+                g.b[1][2 * a] += cx;
+                g.b[0][2 * a + 1] += cy;
+                g.b[1][2 * a + 1] += cy;
+            }
+        }
+    }
     Ok(out)
 }
 
 /// Strain (Voigt, engineering shear) from element nodal displacements `ue` (8 values).
 pub fn strain(gd: &GaussData, ue: &[f64; 8]) -> [f64; 3] {
     let mut e = [0.0; 3];
-    for a in 0..4 {
-        let (ux, uy) = (ue[2 * a], ue[2 * a + 1]);
-        e[0] += gd.dn[a][0] * ux;
-        e[1] += gd.dn[a][1] * uy;
-        e[2] += gd.dn[a][1] * ux + gd.dn[a][0] * uy;
+    for i in 0..3 {
+        for c in 0..8 {
+            e[i] += gd.b[i][c] * ue[c];
+        }
     }
     e
 }
 
 /// Adds `Bᵀ σ w detJ` to the element internal force `fe`.
 pub fn add_internal_force(gd: &GaussData, s: &[f64; 3], fe: &mut [f64; 8]) {
-    for a in 0..4 {
-        let (bx, by) = (gd.dn[a][0], gd.dn[a][1]);
-        fe[2 * a] += gd.wdet * (bx * s[0] + by * s[2]);
-        fe[2 * a + 1] += gd.wdet * (by * s[1] + bx * s[2]);
+    for c in 0..8 {
+        fe[c] += gd.wdet * (gd.b[0][c] * s[0] + gd.b[1][c] * s[1] + gd.b[2][c] * s[2]);
     }
 }
 
 /// Adds `Bᵀ D B w detJ` to the element stiffness `ke` (row-major 8×8); `d` row-major 3×3,
 /// not necessarily symmetric.
 pub fn add_stiffness(gd: &GaussData, d: &[f64; 9], ke: &mut [[f64; 8]; 8]) {
-    // B columns: for dof (a, x): [bx, 0, by]; (a, y): [0, by, bx]
-    let mut b = [[0.0; 8]; 3];
-    for a in 0..4 {
-        let (bx, by) = (gd.dn[a][0], gd.dn[a][1]);
-        b[0][2 * a] = bx;
-        b[2][2 * a] = by;
-        b[1][2 * a + 1] = by;
-        b[2][2 * a + 1] = bx;
-    }
+    let b = &gd.b;
     // DB (3×8)
     let mut db = [[0.0; 8]; 3];
     for i in 0..3 {

@@ -33,6 +33,10 @@ pub struct MeshScene {
     /// Sample height (m).
     #[serde(default = "default_height")]
     pub height: f64,
+    /// Strain operator of the Q1 elements: "full" (standard, default) or "bbar" (mean
+    /// dilatation; see `q1`). Both use 2×2 Gauss points, one material point each.
+    #[serde(default)]
+    pub element: crate::q1::Formulation,
 }
 fn default_width() -> f64 {
     0.1
@@ -227,6 +231,7 @@ pub struct Scene {
 pub const PRESETS: &[(&str, &str)] = &[
     ("paper-2013", include_str!("presets/paper-2013.toml")),
     ("fast", include_str!("presets/fast.toml")),
+    ("fast-seeded", include_str!("presets/fast-seeded.toml")),
     ("quick", include_str!("presets/quick.toml")),
     ("elastic", include_str!("presets/elastic.toml")),
     (

@@ -54,7 +54,7 @@ impl Fem {
                 mesh.nodes[e[2]],
                 mesh.nodes[e[3]],
             ];
-            gauss.push(q1::element_gauss(&xy)?);
+            gauss.push(q1::element_gauss_with(&xy, scene.mesh.element)?);
         }
         let nd = mesh.n_dofs();
         let mut is_fixed = vec![false; nd];
