@@ -4,7 +4,9 @@
 //! a 2D periodic discrete-element RVE at each Gauss point, behind a UMAT-style C ABI.
 //!
 //! Layers, from the host down:
-//! - [`capi`]: the C ABI (`include/grainmat.h`), the only `unsafe` code.
+//! - [`capi`]: the C ABI (`include/grainmat.h`), the only `unsafe` code written here (the
+//!   `multiversion` attribute on the two DEM kernels expands to that crate's run-time-checked
+//!   dispatch between AVX-512, AVX2 and baseline builds of the same safe code).
 //! - [`material`]: the [`material::Model`]/[`material::MaterialPoint`] interface with commit/revert,
 //!   implemented by the DEM RVE and by closed-form laws used to verify hosts.
 //! - [`rve`]: strain-driven and mixed-control RVE updates, packings, homogenization.
