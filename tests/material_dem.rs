@@ -102,3 +102,33 @@ fn seeded_points_get_their_own_packing() {
     assert_eq!(a.particles(), a2.particles());
     assert!(!a.contacts().is_empty());
 }
+
+#[test]
+fn own_packing_points_are_an_imperfection_of_identical_points() {
+    let identical = SCENE.replace(
+        "kind = \"dem_rve\"",
+        "kind = \"dem_rve\"\nown_packing = [4]",
+    );
+    let seeded = SCENE.replace(
+        "kind = \"dem_rve\"",
+        "kind = \"dem_rve\"\npoints = \"seeded\"",
+    );
+    let model = model_from_text(&identical).unwrap();
+    let reference = model_from_text(&seeded).unwrap();
+    let (p3, p4, p5) = (
+        model.init_point(3).unwrap(),
+        model.init_point(4).unwrap(),
+        model.init_point(5).unwrap(),
+    );
+    // The other points copy the shared packing; point 4 packs with seed + 4, as seeded mode does.
+    assert_eq!(p3.particles(), p5.particles());
+    assert_ne!(p3.particles(), p4.particles());
+    assert_eq!(p4.particles(), reference.init_point(4).unwrap().particles());
+    // Seeded points all pack their own: the list would mean nothing, so it is refused.
+    let both = seeded.replace(
+        "points = \"seeded\"",
+        "points = \"seeded\"\nown_packing = [1]",
+    );
+    let err = model_from_text(&both).err().expect("refused");
+    assert!(err.message.contains("own_packing"), "{}", err.message);
+}

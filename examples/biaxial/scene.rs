@@ -232,6 +232,10 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("paper-2013", include_str!("presets/paper-2013.toml")),
     ("fast", include_str!("presets/fast.toml")),
     ("fast-seeded", include_str!("presets/fast-seeded.toml")),
+    (
+        "fast-imperfect",
+        include_str!("presets/fast-imperfect.toml"),
+    ),
     ("quick", include_str!("presets/quick.toml")),
     ("elastic", include_str!("presets/elastic.toml")),
     (

@@ -8,6 +8,8 @@
 //!                           # creation (the paper); seeded: each point packs its own with
 //!                           # seed = rve.packing.seed + point_id
 //! # packing_file = "out/packing.json"   # optional: a packing written by `grainmat pack`
+//! # own_packing = [12, 13, 14, 15]      # with identical points: these point ids pack their own
+//! #                                     # (seed + point_id), an imperfection of the sample
 //! consistent_perturbation = 1e-4        # strain of the perturbations of the consistent tangent
 //! [law.rve.particles]
 //! count = 400
@@ -41,6 +43,11 @@ pub struct DemRveParams {
     pub points: PointMode,
     #[serde(default)]
     pub packing_file: Option<String>,
+    /// With `points = "identical"`: ids of the points that pack their own assembly as in
+    /// `seeded` mode (seed + point id) instead of copying the shared one — an imperfection in
+    /// an otherwise homogeneous sample. Empty by default.
+    #[serde(default)]
+    pub own_packing: Vec<u64>,
     #[serde(default = "default_perturbation")]
     pub consistent_perturbation: f64,
     #[serde(default)]
@@ -91,6 +98,11 @@ impl DemRve {
         if !(params.consistent_perturbation > 0.0 && params.consistent_perturbation < 1e-2) {
             return Err(GmError::scene(
                 "law.consistent_perturbation must be in (0, 1e-2)",
+            ));
+        }
+        if params.points == PointMode::Seeded && !params.own_packing.is_empty() {
+            return Err(GmError::scene(
+                "law.own_packing is for points = \"identical\" (seeded points all pack their own)",
             ));
         }
         let template = match (&params.packing_file, params.points) {
@@ -297,12 +309,21 @@ impl Model for DemRve {
         STATE_NAMES.to_vec()
     }
     fn init_point(&self, point_id: u64) -> GmResult<Box<dyn MaterialPoint>> {
+        let own = self.params.own_packing.contains(&point_id);
         let assembly = match &self.template {
-            Some(a) => a.clone(),
-            None => {
+            Some(a) if !own => a.clone(),
+            _ => {
                 let mut scene = self.params.rve.clone();
-                scene.packing.seed = scene.packing.seed.wrapping_add(point_id);
-                generate(&scene, &mut |_, _| {})?.0
+                let seed = scene.packing.seed.wrapping_add(point_id);
+                scene.packing.seed = seed;
+                generate(&scene, &mut |_, _| {})
+                    .map_err(|e| {
+                        GmError::new(
+                            e.kind,
+                            format!("point {point_id} (packing seed {seed}): {}", e.message),
+                        )
+                    })?
+                    .0
             }
         };
         Ok(Box::new(self.point_from(assembly)))

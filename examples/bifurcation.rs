@@ -1,0 +1,294 @@
+//! When may a homogeneous sample of this material develop a shear band? A bifurcation
+//! (loss of ellipticity) check of the RVE's incremental response along the drained biaxial path.
+//!
+//! A dense RVE is loaded as one Gauss point of a homogeneous biaxial sample would be: axial strain
+//! steps `Δεyy = −δ`, the lateral strain found each step so that σxx stays at −300 kPa. Every few
+//! steps, from the committed state, the incremental stiffness `D` (3×3, Voigt xx, yy, xy with
+//! engineering shear, tension positive) is measured by central differences about the next
+//! drained increment, `D[:, k] = (σ(Δε + h e_k) − σ(Δε − h e_k)) / 2h`, each response relaxed as
+//! the plugin does for a FEM host. For every band normal `n = (cos θ, sin θ)` the acoustic tensor
+//! `A(n) = Bᵀ D B` (`B` maps a jump `g` to the strain `sym(g ⊗ n)`) is formed; a band can form in
+//! a homogeneous, continued-loading state once `min_θ det A(θ) ≤ 0` (Rice 1976). The same is done
+//! for the Eq. 9 estimate, the tangent the paper's (and the host's default) Newton iteration uses.
+//!
+//! Prints and writes `bifurcation.csv` (per checked state: axial strain, q/p, εv, min det A
+//! normalized by its value at the first state, the critical band inclination from the horizontal,
+//! the same for Eq. 9, and `D`) and `bifurcation.png` per seed, and `summary.json` with the first
+//! axial strain at which the measured `min det A ≤ 0`.
+//!
+//! `cargo run --release --example bifurcation -- [--particles 2000] [--seeds 1,2,3]
+//!  [--strain 0.04] [--step 2.5e-4] [--every 2] [--h 2.5e-4] [--out out/bifurcation]`
+//!
+//! Signs: stress and strain tension positive in `D`; q/p and εv (compression positive) as soil
+//! mechanics reports them.
+
+#[path = "biaxial/plot.rs"]
+#[allow(dead_code, clippy::neg_cmp_op_on_partial_ord)]
+mod plot;
+
+use grainmat::material::{model_from_text, MaterialPoint, TangentKind};
+use grainmat::rve::critical_band;
+use std::path::PathBuf;
+
+fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.parse().unwrap_or_else(|_| panic!("bad value for {name}")))
+        .unwrap_or(default)
+}
+
+type Mat3 = [[f64; 3]; 3];
+
+/// `(min_θ det A(θ), band inclination from the horizontal, deg)` over normals every 0.25°.
+fn critical(d: &Mat3) -> (f64, f64) {
+    let c = critical_band(d, 0.25);
+    (c.min_det, c.inclination_deg)
+}
+
+/// Central-difference stiffness about the increment `de` from the committed state (Pa).
+fn measured_tangent(p: &mut dyn MaterialPoint, de: &[f64; 3], h: f64) -> Mat3 {
+    let mut d = [[0.0; 3]; 3];
+    for k in 0..3 {
+        let mut up = *de;
+        let mut dn = *de;
+        up[k] += h;
+        dn[k] -= h;
+        let su = p.update(&up).expect("update").stress;
+        let sd = p.update(&dn).expect("update").stress;
+        for i in 0..3 {
+            d[i][k] = (su[i] - sd[i]) / (2.0 * h);
+        }
+    }
+    d
+}
+
+struct Row {
+    axial: f64,
+    q_over_p: f64,
+    eps_v: f64,
+    det: f64,
+    incl: f64,
+    det_eq9: f64,
+    incl_eq9: f64,
+    d: Mat3,
+}
+
+fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -> Vec<Row> {
+    let scene = format!(
+        "[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {n}\n[law.rve.packing]\nseed = {seed}\nstate = \"dense\"\n"
+    );
+    let model = model_from_text(&scene).expect("scene");
+    let mut p = model.init_point(0).expect("point");
+    let s0 = p.stress();
+    let p0 = -0.5 * (s0[0] + s0[1]);
+    let mut de = [0.3 * step, -step, 0.0];
+    let mut strain_tot = [0.0; 3];
+    let mut rows = Vec::new();
+    let mut k = 0usize;
+    loop {
+        if k % every == 0 {
+            let s = p.stress();
+            let (pp, q) = (-0.5 * (s[0] + s[1]), 0.5 * (s[1] - s[0]).abs());
+            let d = measured_tangent(p.as_mut(), &de, h);
+            let d9 = p
+                .update_with(&de, TangentKind::Elastic)
+                .expect("update")
+                .tangent;
+            let (det, incl) = critical(&d);
+            let (det_eq9, incl_eq9) = critical(&d9);
+            rows.push(Row {
+                axial: -strain_tot[1],
+                q_over_p: q / pp,
+                eps_v: -(strain_tot[0] + strain_tot[1]),
+                det,
+                incl,
+                det_eq9,
+                incl_eq9,
+                d,
+            });
+        }
+        if -strain_tot[1] >= strain - 1e-12 {
+            break;
+        }
+        // Drained step: secant correction of the lateral strain until σxx = −p0.
+        for _ in 0..4 {
+            let r = p.update(&de).expect("update");
+            de[0] += 0.7 * (-p0 - r.stress[0]) / r.tangent[0][0];
+        }
+        p.update(&de).expect("update");
+        p.commit();
+        for i in 0..3 {
+            strain_tot[i] += de[i];
+        }
+        k += 1;
+    }
+    rows
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = arg(&args, "--particles", 2000);
+    let seeds: String = arg(&args, "--seeds", "1,2,3".to_string());
+    let strain: f64 = arg(&args, "--strain", 0.04);
+    let step: f64 = arg(&args, "--step", 2.5e-4);
+    let every: usize = arg(&args, "--every", 2);
+    let h: f64 = arg(&args, "--h", 2.5e-4);
+    let out: PathBuf = arg(&args, "--out", PathBuf::from("out/bifurcation"));
+    let seeds: Vec<u64> = seeds
+        .split(',')
+        .map(|s| s.parse().expect("--seeds"))
+        .collect();
+    std::fs::create_dir_all(&out).unwrap();
+
+    let results: Vec<(u64, Vec<Row>)> = {
+        use rayon::prelude::*;
+        seeds
+            .par_iter()
+            .map(|&s| (s, run_seed(n, s, strain, step, every, h)))
+            .collect()
+    };
+    let mut summary = serde_json::Map::new();
+    let mut csv = String::from(
+        "seed,axial_strain,q_over_p,eps_v,min_det_norm,band_inclination_deg,min_det_eq9_norm,band_inclination_eq9_deg,d11,d12,d13,d21,d22,d23,d31,d32,d33\n",
+    );
+    let mut charts = Vec::new();
+    for (seed, rows) in &results {
+        let det0 = rows[0].det;
+        let det9 = rows[0].det_eq9;
+        for r in rows {
+            let d = &r.d;
+            csv.push_str(&format!(
+                "{seed},{:.5},{:.5},{:.5},{:.5},{:.2},{:.5},{:.2},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e},{:.6e}\n",
+                r.axial, r.q_over_p, r.eps_v, r.det / det0, r.incl, r.det_eq9 / det9, r.incl_eq9,
+                d[0][0], d[0][1], d[0][2], d[1][0], d[1][1], d[1][2], d[2][0], d[2][1], d[2][2]
+            ));
+        }
+        let peak = rows
+            .iter()
+            .max_by(|a, b| a.q_over_p.total_cmp(&b.q_over_p))
+            .unwrap();
+        let first = rows.iter().find(|r| r.det <= 0.0);
+        let eq9_lost = rows.iter().any(|r| r.det_eq9 <= 0.0);
+        eprintln!(
+            "seed {seed}: peak q/p {:.3} at {:.2} %; measured tangent: min det A <= 0 first at {}; Eq. 9: {}",
+            peak.q_over_p,
+            100.0 * peak.axial,
+            first.map_or("never".to_string(), |r| format!(
+                "{:.3} % (band {:.1}° from the horizontal)",
+                100.0 * r.axial,
+                r.incl
+            )),
+            if eq9_lost { "lost" } else { "elliptic throughout" }
+        );
+        summary.insert(
+            format!("seed_{seed}"),
+            serde_json::json!({
+                "peak_q_over_p": peak.q_over_p,
+                "axial_strain_at_peak": peak.axial,
+                "first_loss_of_ellipticity_axial_strain": first.map(|r| r.axial),
+                "band_inclination_deg_at_loss": first.map(|r| r.incl),
+                "eq9_loses_ellipticity": eq9_lost,
+            }),
+        );
+        charts.push((
+            *seed,
+            rows.iter()
+                .map(|r| (100.0 * r.axial, r.q_over_p))
+                .collect::<Vec<_>>(),
+            rows.iter()
+                .map(|r| (100.0 * r.axial, r.det / det0))
+                .collect::<Vec<_>>(),
+            rows.iter()
+                .map(|r| (100.0 * r.axial, r.det_eq9 / det9))
+                .collect::<Vec<_>>(),
+            rows.iter()
+                .map(|r| (100.0 * r.axial, r.incl))
+                .collect::<Vec<_>>(),
+        ));
+    }
+    summary.insert("particles".into(), n.into());
+    summary.insert("step".into(), step.into());
+    summary.insert("h".into(), h.into());
+    std::fs::write(out.join("bifurcation.csv"), csv).unwrap();
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_string_pretty(&summary).unwrap(),
+    )
+    .unwrap();
+
+    let colours = [
+        plot::RED,
+        plot::BLUE,
+        [40, 150, 60],
+        [150, 80, 170],
+        plot::BLACK,
+    ];
+    let labels: Vec<String> = charts.iter().map(|c| format!("seed {}", c.0)).collect();
+    let mut c = plot::Canvas::new(1500, 520);
+    let pick = |f: &dyn Fn(
+        &(
+            u64,
+            Vec<(f64, f64)>,
+            Vec<(f64, f64)>,
+            Vec<(f64, f64)>,
+            Vec<(f64, f64)>,
+        ),
+    ) -> &Vec<(f64, f64)>| {
+        charts
+            .iter()
+            .enumerate()
+            .map(|(k, ch)| plot::Series {
+                pts: f(ch),
+                colour: colours[k % colours.len()],
+                label: &labels[k],
+            })
+            .collect::<Vec<_>>()
+    };
+    let title = format!("q/p ({n} discs)");
+    plot::chart(
+        &mut c,
+        0.0,
+        0.0,
+        500.0,
+        520.0,
+        &title,
+        "axial strain (%)",
+        "q/p",
+        &pick(&|ch| &ch.1),
+    );
+    let mut det_series = pick(&|ch| &ch.2);
+    let eq9_labels: Vec<String> = charts
+        .iter()
+        .map(|c| format!("Eq. 9, seed {}", c.0))
+        .collect();
+    det_series.extend(pick(&|ch| &ch.3).into_iter().enumerate().map(|(k, mut s)| {
+        s.colour = plot::GREY;
+        s.label = &eq9_labels[k];
+        s
+    }));
+    plot::chart(
+        &mut c,
+        500.0,
+        0.0,
+        500.0,
+        520.0,
+        "min det A / initial",
+        "axial strain (%)",
+        "min det A (norm.)",
+        &det_series,
+    );
+    plot::chart(
+        &mut c,
+        1000.0,
+        0.0,
+        500.0,
+        520.0,
+        "band inclination",
+        "axial strain (%)",
+        "deg from x",
+        &pick(&|ch| &ch.4),
+    );
+    c.save(&out.join("bifurcation.png")).unwrap();
+    println!("wrote {}", out.display());
+}
