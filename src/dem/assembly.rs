@@ -15,7 +15,8 @@
 
 use super::cell::PeriodicCell;
 use super::contact::{
-    evaluate_chunk, pack_hot, padded_len, pair_state, HotDisc, Kinematics, PairForce,
+    evaluate_chunk, pack_hot, pack_jc, padded_len, pair_state, HotDisc, Kinematics, PairChunk,
+    PairForce, J_MASK,
 };
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
@@ -32,6 +33,13 @@ const PAIR_CHUNK: usize = 2048;
 const DISC_CHUNK: usize = 1024;
 /// Below this many pairs the step runs on the calling thread even when threads > 1.
 pub const PARALLEL_MIN_PAIRS: usize = 4 * PAIR_CHUNK;
+/// Margin of the working list as a fraction of the Verlet skin: a pair of the Verlet list is
+/// worked on while its gap is below `ACTIVE_MARGIN · skin` (or it carries history); the working
+/// list is refreshed before motion could close that gap.
+const ACTIVE_MARGIN: f64 = 0.2;
+/// The working list is refreshed once the motion bound reaches this fraction of its margin
+/// (slack for round-off and the second-order terms the bound leaves out).
+const ACTIVE_SLACK: f64 = 0.9;
 
 /// Serialized as [`AssemblyWire`] (the pair forces are written out for readers of the file and
 /// derived again from the geometry on loading).
@@ -49,19 +57,19 @@ pub struct Assembly {
     pub dt: f64,
     /// Verlet skin (m).
     pub skin: f64,
+    /// The Verlet list (sorted by `(i, j, sx, sy)`).
     pairs: Vec<Pair>,
-    /// Tangential force of every pair (N): its history, and with the geometry everything the
-    /// other readers of the pair forces need (see [`Self::pair_force`]).
-    hist: Vec<f64>,
-    /// Scratch of the parallel path: every pair's forces for the per-disc gather.
+    /// For each pair of `pairs`, its place in the working list `act`, or `INACTIVE`.
+    active_of: Vec<u32>,
+    /// The working list: the pairs that may touch before its next refresh.
+    act: WorkList,
+    /// Scratch of the parallel path: every working pair's forces for the per-disc gather.
     par_forces: Vec<PairForce>,
-    /// For disc `k`, `adj[adj_start[k]..adj_start[k+1]]` lists its pairs; the top bit marks
-    /// the pairs where it is the second disc `j`.
-    adj_start: Vec<u32>,
-    adj: Vec<u32>,
     /// End index of each work chunk of the Verlet list; chunks hold about `PAIR_CHUNK` pairs
     /// and never split the pairs of one first disc `i`.
     chunk_ends: Vec<usize>,
+    /// A loaded state failed [`Self::check_pairs`]: stepping reports `CorruptData`.
+    corrupt: bool,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
     /// order, [`padded_len`] long. Not saved (a gather over the pair forces rebuilds it bitwise).
     disc_sums: Vec<[f64; 4]>,
@@ -85,6 +93,81 @@ pub struct Assembly {
     /// Smallest Verlet list for which the step runs in parallel (results do not depend on it;
     /// not saved).
     pub parallel_min_pairs: usize,
+}
+
+/// Marks a pair of the Verlet list that is not in the working list.
+const INACTIVE: u32 = u32::MAX;
+
+/// The working list: the pairs of the Verlet list whose gap is below the margin (or that carry
+/// tangential history), in list order, as structure of arrays for the contact loop. The pairs
+/// left out do not touch until the next refresh, so their forces and history are exactly zero
+/// and leaving them out of every sum changes no bit of it: results do not depend on when the
+/// list was refreshed.
+#[derive(Clone, Debug, Default)]
+struct WorkList {
+    /// First disc of each pair.
+    i: Vec<u32>,
+    /// Partner and image shift, packed (see [`pack_jc`]).
+    jc: Vec<u32>,
+    /// Normal stiffness (N/m).
+    kn: Vec<f64>,
+    /// `r_i + r_j` (m).
+    rsum: Vec<f64>,
+    /// Tangential force (N): the contact history, and with the geometry everything the other
+    /// readers of the pair forces need (see [`Assembly::pair_force`]).
+    hist: Vec<f64>,
+    /// Index of each pair in the Verlet list.
+    idx: Vec<u32>,
+    /// End of each work chunk: the working pairs of the Verlet list's chunk (fixed chunks, so
+    /// the stress sums do not depend on the working list).
+    chunk_ends: Vec<usize>,
+    /// For disc `k`, `adj[adj_start[k]..adj_start[k+1]]` lists its working pairs; the top bit
+    /// marks the pairs where it is the second disc `j`.
+    adj_start: Vec<u32>,
+    adj: Vec<u32>,
+    /// Inverse cell matrix and displacement bound (m) at the last refresh.
+    h_inv: Mat2,
+    disp0: f64,
+}
+
+impl WorkList {
+    fn heap_bytes(&self) -> usize {
+        4 * (self.i.capacity()
+            + self.jc.capacity()
+            + self.idx.capacity()
+            + self.adj_start.capacity()
+            + self.adj.capacity())
+            + 8 * (self.kn.capacity() + self.rsum.capacity() + self.hist.capacity())
+            + std::mem::size_of::<usize>() * self.chunk_ends.capacity()
+    }
+}
+
+/// Per-disc adjacency of `n` discs over the pairs `(i, j)` in order: for disc `k`,
+/// `adj[start[k]..start[k+1]]` lists its pairs in increasing order, the pairs where it is `j`
+/// marked with `J_ROLE`.
+fn adjacency(n: usize, pairs: impl Iterator<Item = (u32, u32)> + Clone) -> (Vec<u32>, Vec<u32>) {
+    let mut start = vec![0u32; n + 1];
+    let mut m = 0;
+    for (i, j) in pairs.clone() {
+        start[i as usize + 1] += 1;
+        start[j as usize + 1] += 1;
+        m += 1;
+    }
+    for k in 0..n {
+        start[k + 1] += start[k];
+    }
+    let mut fill = start.clone();
+    let mut adj = vec![0u32; 2 * m];
+    for (idx, (i, j)) in pairs.enumerate() {
+        let i = i as usize;
+        adj[fill[i] as usize] = idx as u32;
+        fill[i] += 1;
+        let j = j as usize;
+        adj[fill[j] as usize] = idx as u32 | J_ROLE;
+        fill[j] += 1;
+    }
+    // Pairs were visited in index order, so each disc's list is sorted: deterministic.
+    (start, adj)
 }
 
 /// The saved form of an [`Assembly`] (field names and order are the file format).
@@ -117,6 +200,9 @@ struct AssemblyWire<P, C, Q, H, F, U, E, M> {
 impl Serialize for Assembly {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let forces: Vec<PairForce> = (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
+        let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
+        let (adj_start, adj) =
+            adjacency(self.particles.len(), self.pairs.iter().map(|q| (q.i, q.j)));
         AssemblyWire {
             particles: &self.particles,
             cell: &self.cell,
@@ -127,10 +213,10 @@ impl Serialize for Assembly {
             dt: self.dt,
             skin: self.skin,
             pairs: &self.pairs,
-            hist: &self.hist,
+            hist: &hist,
             forces,
-            adj_start: &self.adj_start,
-            adj: &self.adj,
+            adj_start: &adj_start,
+            adj: &adj,
             chunk_ends: &self.chunk_ends,
             h_build_inv: &self.h_build_inv,
             reach: self.reach,
@@ -156,7 +242,7 @@ impl<'de> Deserialize<'de> for Assembly {
             Mat2,
         >;
         let w = Owned::deserialize(d)?;
-        Ok(Assembly {
+        let mut a = Assembly {
             particles: w.particles,
             cell: w.cell,
             contact: w.contact,
@@ -166,11 +252,11 @@ impl<'de> Deserialize<'de> for Assembly {
             dt: w.dt,
             skin: w.skin,
             pairs: w.pairs,
-            hist: w.hist,
+            active_of: Vec::new(),
+            act: WorkList::default(),
             par_forces: Vec::new(),
-            adj_start: w.adj_start,
-            adj: w.adj,
             chunk_ends: w.chunk_ends,
+            corrupt: false,
             disc_sums: Vec::new(),
             hot: Vec::new(),
             wr: Vec::new(),
@@ -182,7 +268,14 @@ impl<'de> Deserialize<'de> for Assembly {
             rebuilds: w.rebuilds,
             threads: 1,
             parallel_min_pairs: PARALLEL_MIN_PAIRS,
-        })
+        };
+        // The saved adjacency is checked, then derived again from the pairs.
+        if a.check_pairs(&w.hist, &w.adj_start, &w.adj).is_ok() {
+            a.set_work_list(&w.hist);
+        } else {
+            a.corrupt = true;
+        }
+        Ok(a)
     }
 }
 
@@ -241,11 +334,11 @@ impl Assembly {
             dt: 0.0,
             skin,
             pairs: Vec::new(),
-            hist: Vec::new(),
+            active_of: Vec::new(),
+            act: WorkList::default(),
             par_forces: Vec::new(),
-            adj_start: Vec::new(),
-            adj: Vec::new(),
             chunk_ends: Vec::new(),
+            corrupt: false,
             disc_sums: Vec::new(),
             hot: Vec::new(),
             wr: Vec::new(),
@@ -287,10 +380,13 @@ impl Assembly {
         for q in &mut self.pairs {
             q.kn *= scale;
         }
+        for kn in &mut self.act.kn {
+            *kn *= scale;
+        }
         self.dt = self.critical_dt() * self.integration.dt_factor;
         let mu = self.contact.mu();
-        for (h, f) in self.hist.iter_mut().zip(fns) {
-            let cap = mu * f;
+        for (h, &p) in self.act.hist.iter_mut().zip(&self.act.idx) {
+            let cap = mu * fns[p as usize];
             if h.abs() > cap {
                 *h = cap.copysign(*h);
             }
@@ -299,9 +395,9 @@ impl Assembly {
         Ok(())
     }
 
-    /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, history, the pair
-    /// forces of the parallel path (empty on one thread), adjacency. The per-step scratch
-    /// (packed disc copy, disc sums) is not counted.
+    /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, working list with
+    /// history and adjacency, the pair forces of the parallel path (empty on one thread). The
+    /// per-step scratch (packed disc copy, disc sums) is not counted.
     pub fn heap_bytes(&self) -> usize {
         let p = &self.particles;
         let f64s = p.x.capacity()
@@ -311,12 +407,13 @@ impl Assembly {
             + p.omega.capacity()
             + p.r.capacity()
             + p.inv_m.capacity()
-            + p.inv_i.capacity()
-            + self.hist.capacity();
+            + p.inv_i.capacity();
         8 * f64s
             + self.pairs.capacity() * std::mem::size_of::<Pair>()
+            + 4 * self.active_of.capacity()
+            + self.act.heap_bytes()
             + self.par_forces.capacity() * std::mem::size_of::<PairForce>()
-            + 4 * (self.adj.capacity() + self.adj_start.capacity())
+            + std::mem::size_of::<usize>() * self.chunk_ends.capacity()
     }
 
     /// Number of Verlet pairs.
@@ -342,41 +439,28 @@ impl Assembly {
     /// Rebuild the Verlet list now: wrap discs into the cell, carry the tangential history
     /// over to the new list, rebuild the adjacency. Forces must be re-evaluated after it.
     pub fn rebuild(&mut self) -> GmResult<()> {
+        if self.particles.len() > J_MASK as usize {
+            return Err(GmError::scene(format!(
+                "an RVE holds at most {} discs",
+                J_MASK
+            )));
+        }
         let jumps = wrap_into_cell(&mut self.particles, &self.cell);
         let mut old: HashMap<(u32, u32, i32, i32), f64> = HashMap::new();
-        for (q, &h) in self.pairs.iter().zip(&self.hist) {
+        for (&h, &p) in self.act.hist.iter().zip(&self.act.idx) {
             if h != 0.0 {
+                let q = &self.pairs[p as usize];
                 let wi = jumps[q.i as usize];
                 let wj = jumps[q.j as usize];
                 old.insert((q.i, q.j, q.sx + wj[0] - wi[0], q.sy + wj[1] - wi[1]), h);
             }
         }
         let pairs = build_pairs(&self.particles, &self.cell, self.skin, self.contact.ec)?;
-        self.hist = pairs
+        let hist: Vec<f64> = pairs
             .iter()
             .map(|q| old.get(&(q.i, q.j, q.sx, q.sy)).copied().unwrap_or(0.0))
             .collect();
         self.par_forces.clear();
-        let n = self.particles.len();
-        let mut start = vec![0u32; n + 1];
-        for q in &pairs {
-            start[q.i as usize + 1] += 1;
-            start[q.j as usize + 1] += 1;
-        }
-        for k in 0..n {
-            start[k + 1] += start[k];
-        }
-        let mut fill = start.clone();
-        let mut adj = vec![0u32; 2 * pairs.len()];
-        for (idx, q) in pairs.iter().enumerate() {
-            let i = q.i as usize;
-            adj[fill[i] as usize] = idx as u32;
-            fill[i] += 1;
-            let j = q.j as usize;
-            adj[fill[j] as usize] = idx as u32 | J_ROLE;
-            fill[j] += 1;
-        }
-        // Pairs were visited in index order, so each disc's list is sorted: deterministic.
         let mut ends = Vec::new();
         let mut last = 0;
         for idx in 1..pairs.len() {
@@ -388,30 +472,110 @@ impl Assembly {
         ends.push(pairs.len());
         self.chunk_ends = ends;
         self.pairs = pairs;
-        self.adj_start = start;
-        self.adj = adj;
         self.h_build_inv = self.cell.inverse();
         self.reach = 2.0 * self.particles.max_radius() + self.skin;
         self.disp_bound = 0.0;
         self.rebuilds += 1;
+        self.set_work_list(&hist);
         Ok(())
     }
 
-    /// Check a Verlet list that did not come from [`build_pairs`] (deserialized): disc indices
-    /// in range, shifts in `{−1, 0, 1}²`, per-pair arrays and adjacency of matching lengths.
-    fn check_pairs(&self) -> GmResult<()> {
-        let n = self.particles.len();
+    /// Tangential force (N) of pair `p` of the Verlet list.
+    fn hist_of(&self, p: usize) -> f64 {
+        match self.active_of.get(p) {
+            Some(&a) if a != INACTIVE => self.act.hist[a as usize],
+            _ => 0.0,
+        }
+    }
+
+    /// Refill the working list from the Verlet list at the current positions, with `hist` the
+    /// tangential force of every pair of the Verlet list: the pairs whose gap is below the
+    /// margin or whose history is not zero.
+    fn set_work_list(&mut self, hist: &[f64]) {
+        let margin = ACTIVE_MARGIN * self.skin;
+        let p = &self.particles;
+        let mut w = std::mem::take(&mut self.act);
+        for v in [&mut w.i, &mut w.jc, &mut w.idx] {
+            v.clear();
+        }
+        for v in [&mut w.kn, &mut w.rsum, &mut w.hist] {
+            v.clear();
+        }
+        w.chunk_ends.clear();
+        self.active_of.clear();
+        self.active_of.resize(self.pairs.len(), INACTIVE);
+        let mut chunk = 0;
+        for (k, q) in self.pairs.iter().enumerate() {
+            while self.chunk_ends.get(chunk).is_some_and(|&e| e <= k) {
+                w.chunk_ends.push(w.i.len());
+                chunk += 1;
+            }
+            let (i, j) = (q.i as usize, q.j as usize);
+            let (sx, sy) = self.cell.shift(q.sx, q.sy);
+            let dx = (p.x[j] + sx) - p.x[i];
+            let dy = (p.y[j] + sy) - p.y[i];
+            let reach = q.rsum + margin;
+            if hist[k] != 0.0 || dx * dx + dy * dy < reach * reach {
+                self.active_of[k] = w.i.len() as u32;
+                w.i.push(q.i);
+                w.jc.push(pack_jc(q.j, q.sx, q.sy));
+                w.kn.push(q.kn);
+                w.rsum.push(q.rsum);
+                w.hist.push(hist[k]);
+                w.idx.push(k as u32);
+            }
+        }
+        while w.chunk_ends.len() < self.chunk_ends.len() {
+            w.chunk_ends.push(w.i.len());
+        }
+        let (start, adj) = adjacency(
+            p.len(),
+            w.i.iter().zip(&w.jc).map(|(&i, &jc)| (i, jc & J_MASK)),
+        );
+        w.adj_start = start;
+        w.adj = adj;
+        w.h_inv = self.cell.inverse();
+        w.disp0 = self.disp_bound;
+        self.act = w;
+        self.par_forces.clear();
+    }
+
+    /// Refill the working list at the current positions, keeping the history.
+    fn refresh_work_list(&mut self) {
+        let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
+        self.set_work_list(&hist);
+    }
+
+    /// Whether motion since the last refresh could have closed the margin of a pair left out
+    /// of the working list (the bound of [`Self::needs_rebuild`], from the refresh on).
+    fn needs_refresh(&self) -> bool {
+        let m = self.cell.h * self.act.h_inv - Mat2::identity();
+        2.0 * (self.disp_bound - self.act.disp0) + m.norm() * self.reach
+            >= ACTIVE_SLACK * ACTIVE_MARGIN * self.skin
+    }
+
+    /// Check a Verlet list that did not come from [`build_pairs`] (deserialized) with its
+    /// saved history and adjacency: disc arrays of one length, disc indices in range, shifts
+    /// in `{−1, 0, 1}²`, per-pair arrays and adjacency of matching lengths.
+    fn check_pairs(&self, hist: &[f64], adj_start: &[u32], adj: &[u32]) -> GmResult<()> {
+        let p = &self.particles;
+        let n = p.len();
         let m = self.pairs.len();
         let ok_pair = |q: &Pair| {
             q.i < q.j && (q.j as usize) < n && (-1..=1).contains(&q.sx) && (-1..=1).contains(&q.sy)
         };
-        let ok = self.pairs.iter().all(ok_pair)
-            && self.hist.len() == m
-            && self.adj_start.len() == n + 1
-            && self.adj.len() == 2 * m
-            && self.adj.iter().all(|&e| ((e & !J_ROLE) as usize) < m)
-            && self.adj_start.windows(2).all(|w| w[0] <= w[1])
-            && self.adj_start[n] as usize == self.adj.len()
+        let ok = [&p.x, &p.y, &p.vx, &p.vy, &p.omega, &p.inv_m, &p.inv_i]
+            .iter()
+            .all(|v| v.len() == n)
+            && n <= J_MASK as usize
+            && self.pairs.iter().all(ok_pair)
+            && hist.len() == m
+            && adj_start.len() == n + 1
+            && adj.len() == 2 * m
+            && adj.iter().all(|&e| ((e & !J_ROLE) as usize) < m)
+            && adj_start.windows(2).all(|w| w[0] <= w[1])
+            && adj_start[n] as usize == adj.len()
+            && self.chunk_ends.windows(2).all(|w| w[0] <= w[1])
             && self.chunk_ends.last().copied().unwrap_or(0) == m;
         if ok {
             Ok(())
@@ -431,6 +595,11 @@ impl Assembly {
     /// Re-evaluate contact forces at the current positions, advancing tangential history by
     /// the relative motion over `dt_hist` seconds (0: no history change).
     pub fn evaluate_forces(&mut self, dt_hist: f64) -> [f64; 4] {
+        if self.corrupt {
+            return [0.0; 4];
+        }
+        // The discs may have been moved from outside the step: refill the working list.
+        self.refresh_work_list();
         pack_hot(&self.particles, &mut self.hot, &mut self.wr);
         self.evaluate::<true>(dt_hist)
     }
@@ -454,23 +623,18 @@ impl Assembly {
         // entry, so the array is only resized (not cleared every step).
         if parallel {
             self.par_forces
-                .resize(self.pairs.len(), PairForce::default());
+                .resize(self.act.i.len(), PairForce::default());
         } else {
             self.par_forces.clear();
         }
-        let work = split_chunks(
-            &self.chunk_ends,
-            &self.pairs,
-            &mut self.hist,
-            &mut self.par_forces,
-        );
+        let work = split_chunks(&mut self.act, &mut self.par_forces);
         let chunks: Vec<[f64; 4]> = if parallel {
             // Pair forces in parallel, then each disc gathers its pairs in pair order.
             let chunks = work
                 .into_par_iter()
                 .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
-            let (forces, adj_start, adj) = (&self.par_forces, &self.adj_start, &self.adj);
+            let (forces, adj_start, adj) = (&self.par_forces, &self.act.adj_start, &self.act.adj);
             self.disc_sums[..n]
                 .par_chunks_mut(DISC_CHUNK)
                 .enumerate()
@@ -508,14 +672,28 @@ impl Assembly {
 
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
         let n = self.particles.len();
+        if self.corrupt {
+            return Err(GmError::new(
+                crate::error::ErrorKind::CorruptData,
+                "RVE state: inconsistent Verlet list",
+            ));
+        }
         if self.disc_sums.len() != padded_len(n) {
-            // Fresh from deserialization: check the list, rebuild the disc sums from the saved
-            // pair forces.
-            self.check_pairs()?;
-            let forces: Vec<PairForce> =
-                (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
+            // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
+            let forces: Vec<PairForce> = self
+                .act
+                .idx
+                .iter()
+                .map(|&p| self.pair_force(p as usize))
+                .collect();
             let mut sums = vec![[0.0; 4]; padded_len(n)];
-            gather(&mut sums[..n], 0, &forces, &self.adj_start, &self.adj);
+            gather(
+                &mut sums[..n],
+                0,
+                &forces,
+                &self.act.adj_start,
+                &self.act.adj,
+            );
             self.disc_sums = sums;
         }
         let dt = self.dt;
@@ -535,6 +713,8 @@ impl Assembly {
             self.rebuild()?;
             // Wrapping moved discs by lattice vectors: refresh the packed copy.
             pack_hot(&self.particles, &mut self.hot, &mut self.wr);
+        } else if self.needs_refresh() {
+            self.refresh_work_list();
         }
         let acc = self.evaluate::<WITH_STRESS>(dt);
         self.steps += 1;
@@ -617,8 +797,9 @@ impl Assembly {
         let n = self.particles.len();
         let mut out = vec![[0.0; 3]; n];
         for (k, o) in out.iter_mut().enumerate() {
-            for &e in &self.adj[self.adj_start[k] as usize..self.adj_start[k + 1] as usize] {
-                let f = self.pair_force((e & !J_ROLE) as usize);
+            let (start, adj) = (&self.act.adj_start, &self.act.adj);
+            for &e in &adj[start[k] as usize..start[k + 1] as usize] {
+                let f = self.pair_force(self.act.idx[(e & !J_ROLE) as usize] as usize);
                 let s = if e & J_ROLE == 0 { 1.0 } else { -1.0 };
                 o[0] += s * f.fx;
                 o[1] += s * f.fy;
@@ -641,7 +822,7 @@ impl Assembly {
             self.cell.shift(q.sx, q.sy),
             q.kn,
             q.rsum,
-            self.hist[k],
+            self.hist_of(k),
         )
     }
 
@@ -795,25 +976,27 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
     }
 }
 
-/// Split the Verlet list and its per-pair arrays into the work chunks ending at `ends`.
+/// Split the working list and the parallel path's force array (empty on the serial path) into
+/// its work chunks.
 fn split_chunks<'a>(
-    ends: &[usize],
-    pairs: &'a [Pair],
-    mut hist: &'a mut [f64],
+    w: &'a mut WorkList,
     mut forces: &'a mut [PairForce],
-) -> Vec<(&'a [Pair], &'a mut [f64], &'a mut [PairForce])> {
-    let mut out = Vec::with_capacity(ends.len());
+) -> Vec<(PairChunk<'a>, &'a mut [f64], &'a mut [PairForce])> {
+    let mut out = Vec::with_capacity(w.chunk_ends.len());
     let mut start = 0;
-    let mut pairs = pairs;
-    for &end in ends {
+    let mut hist = &mut w.hist[..];
+    for &end in &w.chunk_ends {
         let len = end - start;
-        let (q, q_rest) = pairs.split_at(len);
         let (h, h_rest) = std::mem::take(&mut hist).split_at_mut(len);
-        // The serial path passes no force array: empty slices for it.
         let f_len = len.min(forces.len());
         let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(f_len);
+        let q = PairChunk {
+            i: &w.i[start..end],
+            jc: &w.jc[start..end],
+            kn: &w.kn[start..end],
+            rsum: &w.rsum[start..end],
+        };
         out.push((q, h, f));
-        pairs = q_rest;
         hist = h_rest;
         forces = f_rest;
         start = end;

@@ -11,7 +11,6 @@
 //! kernel chosen once per step, with its own history arrays, not a per-contact branch.
 
 use super::cell::PeriodicCell;
-use super::neighbours::Pair;
 use super::particles::Particles;
 use crate::math::Mat2;
 
@@ -165,38 +164,112 @@ pub fn pair_state(
     )
 }
 
+/// Bits of a packed partner index `jc = j | code << JC_SHIFT` that hold `j`; `code` is the
+/// [`shift_index`] of the pair's image shift.
+pub const J_MASK: u32 = (1 << JC_SHIFT) - 1;
+/// Position of the shift code in a packed partner index (discs are limited to `2^28`).
+pub const JC_SHIFT: u32 = 28;
+
+/// Pack the partner `j < 2^28` and the image shift `(sx, sy) ∈ {−1, 0, 1}²` of a pair into one
+/// `u32` (see [`J_MASK`]).
+#[inline]
+pub fn pack_jc(j: u32, sx: i32, sy: i32) -> u32 {
+    debug_assert!(j <= J_MASK);
+    j | ((shift_index(sx, sy) as u32) << JC_SHIFT)
+}
+
+/// A chunk of the working pair list as structure of arrays (all the same length): first disc
+/// `i`, packed partner and shift `jc` (see [`pack_jc`]), `kn` (N/m) and `rsum = r_i + r_j` (m).
+#[derive(Clone, Copy)]
+pub struct PairChunk<'a> {
+    pub i: &'a [u32],
+    pub jc: &'a [u32],
+    pub kn: &'a [f64],
+    pub rsum: &'a [f64],
+}
+
 /// Gathered inputs and results of one block.
 struct Block {
     /// `relative()` of each pair.
     rel: [[f64; 4]; BLOCK],
     wsum: [f64; BLOCK],
-    kn: [f64; BLOCK],
-    rsum: [f64; BLOCK],
-    ft: [f64; BLOCK],
     /// `[fx, fy, ft, fn]` of each pair.
     f: [[f64; 4]; BLOCK],
 }
 
-/// Evaluate forces of the pairs `pairs` (a chunk of the Verlet list), updating their
-/// tangential history `hist` and (without `SCATTER`) writing every pair's forces to `out`. Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy)
-/// when `WITH_STRESS`, else zeros.
+/// Per-block copies of the per-pair inputs for a short (last) block.
+struct Tail {
+    kn: [f64; BLOCK],
+    rsum: [f64; BLOCK],
+    ft: [f64; BLOCK],
+}
+
+/// Step constants of the contact law.
+#[derive(Clone, Copy)]
+struct LawCoeffs {
+    l: [f64; 4],
+    kt_dt: f64,
+    mu: f64,
+}
+
+/// The contact law over one block, lane by lane, branch-free: pairs that do not touch get zero
+/// force and history. Reads the block's geometry, `kn`, `rsum` and the history `ft` (updated in
+/// place), writes `b.f`.
+#[inline(always)]
+fn law_block(
+    c: LawCoeffs,
+    b: &mut Block,
+    kn: &[f64; BLOCK],
+    rsum: &[f64; BLOCK],
+    hist: &mut [f64; BLOCK],
+) {
+    let [l00, l01, l10, l11] = c.l;
+    for l in 0..BLOCK {
+        let [dx, dy, dvx, dvy] = b.rel[l];
+        let (kn, rsum) = (kn[l], rsum[l]);
+        let touch = dx * dx + dy * dy < rsum * rsum;
+        let (nx, ny, d) = normal(dx, dy);
+        let fnrm = masked(kn * (rsum - d), touch);
+        // Relative velocity of the contact points, tangential component.
+        let rvx = dvx + l00 * dx + l01 * dy;
+        let rvy = dvy + l10 * dx + l11 * dy;
+        let vt = -rvx * ny + rvy * nx - b.wsum[l];
+        let trial = hist[l] + c.kt_dt * kn * vt;
+        let cap = c.mu * fnrm;
+        let t = if trial < -cap { -cap } else { trial };
+        let t = if t > cap { cap } else { t };
+        let ft = masked(t, touch);
+        let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
+        hist[l] = ft;
+        b.f[l] = [fx, fy, ft, fnrm];
+    }
+}
+
+/// Sign bits of the lanes `fx`, `fy`: XOR-ing them negates the force, keeps `ft` and `fn`.
+const NEG_XY: [u64; 4] = [1 << 63, 1 << 63, 0, 0];
+
+/// Evaluate forces of the pairs `q` (a chunk of the working list), updating their tangential
+/// history `hist` in place and (without `SCATTER`) writing every pair's forces to `out`.
+/// Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy) when `WITH_STRESS`, else zeros.
 ///
 /// Pairs go in blocks of `BLOCK` from the start of the chunk; each pair gets the same IEEE
 /// operations whatever its place (no fused multiply–add), so a pair's force never depends on
-/// the chunking; the stress sum does, and chunks are fixed. With `SCATTER` the per-disc sums
-/// `(Σfx, Σfy, Σft, Σfn)` are accumulated into `disc` as well, in pair order: `+f` into disc
-/// `i`, `(−fx, −fy, ft, fn)` into disc `j`. A gather over the sorted adjacency reproduces
-/// exactly this order (see `Assembly`), so both are bitwise equal. `k.hot`, `k.wr` and (with
-/// `SCATTER`) `disc` must have the same power-of-two length above every disc index of the
-/// pairs (see [`padded_len`]). Compiled for several
-/// instruction sets and picked at run time; every version runs the same IEEE operations.
+/// the chunking. The stress is summed in pair order from zero, so pairs with zero force (not
+/// touching) can be left out of the chunk without changing a bit of it. With `SCATTER` the
+/// per-disc sums `(Σfx, Σfy, Σft, Σfn)` are accumulated into `disc` as well, in pair order:
+/// `+f` into disc `i`, `(−fx, −fy, ft, fn)` into disc `j` (as `c + (−f)`, which IEEE defines
+/// to be `c − f`). A gather over the sorted adjacency reproduces exactly this order (see
+/// `Assembly`), so both are bitwise equal. `k.hot`, `k.wr` and (with `SCATTER`) `disc` must
+/// have the same power-of-two length above every disc index of the pairs (see
+/// [`padded_len`]). Compiled for several instruction sets and picked at run time; every
+/// version runs the same IEEE operations.
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
     "x86_64+avx2"
 ))]
 pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     k: &Kinematics<'_>,
-    pairs: &[Pair],
+    q: PairChunk<'_>,
     hist: &mut [f64],
     out: &mut [PairForce],
     disc: &mut [[f64; 4]],
@@ -209,86 +282,83 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     let disc = if SCATTER { &mut disc[..=mask] } else { disc };
     let shifts = shift_table(k.cell);
     let lv = k.lvel;
-    let (l00, l01, l10, l11) = (lv[(0, 0)], lv[(0, 1)], lv[(1, 0)], lv[(1, 1)]);
-    let (kt_dt, mu) = (k.nu_c * k.dt, k.mu);
-    let mut acc = [[0.0f64; 4]; 4];
+    let c = LawCoeffs {
+        l: [lv[(0, 0)], lv[(0, 1)], lv[(1, 0)], lv[(1, 1)]],
+        kt_dt: k.nu_c * k.dt,
+        mu: k.mu,
+    };
+    let mut acc = [0.0f64; 4];
     let mut b = Block {
         rel: [[0.0; 4]; BLOCK],
         wsum: [0.0; BLOCK],
-        kn: [0.0; BLOCK],
-        rsum: [0.0; BLOCK],
-        ft: [0.0; BLOCK],
         f: [[0.0; 4]; BLOCK],
     };
-    let n = pairs.len().min(hist.len());
+    let n = hist.len();
+    assert!(q.i.len() == n && q.jc.len() == n && q.kn.len() == n && q.rsum.len() == n);
     let mut base = 0;
     while base < n {
         let len = (n - base).min(BLOCK);
-        let (q, h) = (&pairs[base..base + len], &mut hist[base..base + len]);
+        let end = base + len;
+        let (qi, qjc) = (&q.i[base..end], &q.jc[base..end]);
         // 1. Gather the relative geometry and motion (j minus i).
-        for (l, p) in q.iter().enumerate() {
+        for (l, (&i, &jc)) in qi.iter().zip(qjc).enumerate() {
             // Bounds-checked on purpose: without the checks the compiler turns this loop into
             // vector gathers, which are slower than the scalar loads.
-            let (i, j) = (p.i as usize, p.j as usize);
-            b.rel[l] = relative(&hot[i], &hot[j], &shifts[shift_index(p.sx, p.sy)]);
+            let (i, j) = (i as usize, (jc & J_MASK) as usize);
+            let code = (jc >> JC_SHIFT) as usize;
+            b.rel[l] = relative(&hot[i], &hot[j], &shifts[code]);
             b.wsum[l] = wr[i] + wr[j];
-            b.kn[l] = p.kn;
-            b.rsum[l] = p.rsum;
         }
-        b.ft[..len].copy_from_slice(h);
-        // 2. The contact law, lane by lane (lanes past `len` hold stale, finite values).
-        for l in 0..BLOCK {
-            let [dx, dy, dvx, dvy] = b.rel[l];
-            let (kn, rsum) = (b.kn[l], b.rsum[l]);
-            // Branch-free: pairs that do not touch get zero force and history.
-            let touch = dx * dx + dy * dy < rsum * rsum;
-            let (nx, ny, d) = normal(dx, dy);
-            let fnrm = masked(kn * (rsum - d), touch);
-            // Relative velocity of the contact points, tangential component.
-            let rvx = dvx + l00 * dx + l01 * dy;
-            let rvy = dvy + l10 * dx + l11 * dy;
-            let vt = -rvx * ny + rvy * nx - b.wsum[l];
-            let trial = b.ft[l] + kt_dt * kn * vt;
-            let cap = mu * fnrm;
-            let c = if trial < -cap { -cap } else { trial };
-            let c = if c > cap { cap } else { c };
-            let ft = masked(c, touch);
-            let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
-            b.ft[l] = ft;
-            b.f[l] = [fx, fy, ft, fnrm];
+        // 2. The contact law: in place for a full block, through padded copies for a short
+        // one (lanes past `len` hold stale, finite values).
+        let h = &mut hist[base..end];
+        if len == BLOCK {
+            let kn: &[f64; BLOCK] = q.kn[base..end].try_into().unwrap();
+            let rsum: &[f64; BLOCK] = q.rsum[base..end].try_into().unwrap();
+            let h: &mut [f64; BLOCK] = h.try_into().unwrap();
+            law_block(c, &mut b, kn, rsum, h);
+        } else {
+            let mut t = Tail {
+                kn: [0.0; BLOCK],
+                rsum: [0.0; BLOCK],
+                ft: [0.0; BLOCK],
+            };
+            t.kn[..len].copy_from_slice(&q.kn[base..end]);
+            t.rsum[..len].copy_from_slice(&q.rsum[base..end]);
+            t.ft[..len].copy_from_slice(h);
+            law_block(c, &mut b, &t.kn, &t.rsum, &mut t.ft);
+            h.copy_from_slice(&t.ft[..len]);
         }
-        // 3. Store and scatter in pair order.
-        h.copy_from_slice(&b.ft[..len]);
+        // 3. Store or scatter in pair order.
         if !SCATTER {
-            for (l, f) in out[base..base + len].iter_mut().enumerate() {
+            for (l, f) in out[base..end].iter_mut().enumerate() {
                 *f = PairForce::from_lanes(b.f[l]);
             }
         }
         if SCATTER {
-            for (l, p) in q.iter().enumerate() {
+            for (l, (&i, &jc)) in qi.iter().zip(qjc).enumerate() {
                 let f = b.f[l];
-                let a = &mut disc[p.i as usize & mask];
+                let a = &mut disc[i as usize & mask];
                 *a = std::array::from_fn(|m| a[m] + f[m]);
-                let fj = [-f[0], -f[1], f[2], f[3]];
-                let c = &mut disc[p.j as usize & mask];
+                let fj: [f64; 4] =
+                    std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ NEG_XY[m]));
+                let c = &mut disc[(jc & J_MASK) as usize & mask];
                 *c = std::array::from_fn(|m| c[m] + fj[m]);
             }
         }
         if WITH_STRESS {
-            for l in 0..BLOCK {
-                // Lanes past the end of a short block hold stale values: masked out.
-                let keep = l < len;
+            for l in 0..len {
                 let [dx, dy, _, _] = b.rel[l];
-                let (fx, fy) = (masked(b.f[l][0], keep), masked(b.f[l][1], keep));
-                let (dx, dy) = (masked(dx, keep), masked(dy, keep));
-                let m = l % 4;
-                acc[0][m] += fx * dx;
-                acc[1][m] += fx * dy;
-                acc[2][m] += fy * dx;
-                acc[3][m] += fy * dy;
+                let [fx, fy, _, _] = b.f[l];
+                acc = [
+                    acc[0] + fx * dx,
+                    acc[1] + fx * dy,
+                    acc[2] + fy * dx,
+                    acc[3] + fy * dy,
+                ];
             }
         }
-        base += len;
+        base = end;
     }
-    acc.map(|a| ((a[0] + a[1]) + a[2]) + a[3])
+    acc
 }
