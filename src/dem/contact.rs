@@ -166,9 +166,9 @@ pub fn pair_state(
 
 /// Bits of a packed partner index `jc = j | code << JC_SHIFT` that hold `j`; `code` is the
 /// [`shift_index`] of the pair's image shift.
-pub const J_MASK: u32 = (1 << JC_SHIFT) - 1;
+pub(crate) const J_MASK: u32 = (1 << JC_SHIFT) - 1;
 /// Position of the shift code in a packed partner index (discs are limited to `2^28`).
-pub const JC_SHIFT: u32 = 28;
+pub(crate) const JC_SHIFT: u32 = 28;
 
 /// Pack the partner `j < 2^28` and the image shift `(sx, sy) ∈ {−1, 0, 1}²` of a pair into one
 /// `u32` (see [`J_MASK`]).
@@ -287,6 +287,9 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         kt_dt: k.nu_c * k.dt,
         mu: k.mu,
     };
+    // Opaque to the optimizer, so that the sign flip of the `j` side stays one vector XOR of
+    // all four lanes (with known zeros in two lanes the compiler splits the vector).
+    let neg_xy = std::hint::black_box(NEG_XY);
     let mut acc = [0.0f64; 4];
     let mut b = Block {
         rel: [[0.0; 4]; BLOCK],
@@ -341,7 +344,7 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
                 let a = &mut disc[i as usize & mask];
                 *a = std::array::from_fn(|m| a[m] + f[m]);
                 let fj: [f64; 4] =
-                    std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ NEG_XY[m]));
+                    std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
                 let c = &mut disc[(jc & J_MASK) as usize & mask];
                 *c = std::array::from_fn(|m| c[m] + fj[m]);
             }
