@@ -269,6 +269,21 @@ impl<'de> Deserialize<'de> for Assembly {
             threads: 1,
             parallel_min_pairs: PARALLEL_MIN_PAIRS,
         };
+        // Deserialized arrays grow by doubling: give back the spare capacity.
+        a.pairs.shrink_to_fit();
+        let p = &mut a.particles;
+        for v in [
+            &mut p.x,
+            &mut p.y,
+            &mut p.vx,
+            &mut p.vy,
+            &mut p.omega,
+            &mut p.r,
+            &mut p.inv_m,
+            &mut p.inv_i,
+        ] {
+            v.shrink_to_fit();
+        }
         // The saved adjacency is checked, then derived again from the pairs.
         if a.check_pairs(&w.hist, &w.adj_start, &w.adj).is_ok() {
             a.set_work_list(&w.hist);
@@ -494,29 +509,39 @@ impl Assembly {
     fn set_work_list(&mut self, hist: &[f64]) {
         let margin = ACTIVE_MARGIN * self.skin;
         let p = &self.particles;
-        let mut w = std::mem::take(&mut self.act);
-        for v in [&mut w.i, &mut w.jc, &mut w.idx] {
-            v.clear();
-        }
-        for v in [&mut w.kn, &mut w.rsum, &mut w.hist] {
-            v.clear();
-        }
-        w.chunk_ends.clear();
+        // First pass: which pairs (so that the arrays get exactly their length).
         self.active_of.clear();
         self.active_of.resize(self.pairs.len(), INACTIVE);
-        let mut chunk = 0;
+        let mut count = 0;
         for (k, q) in self.pairs.iter().enumerate() {
-            while self.chunk_ends.get(chunk).is_some_and(|&e| e <= k) {
-                w.chunk_ends.push(w.i.len());
-                chunk += 1;
-            }
             let (i, j) = (q.i as usize, q.j as usize);
             let (sx, sy) = self.cell.shift(q.sx, q.sy);
             let dx = (p.x[j] + sx) - p.x[i];
             let dy = (p.y[j] + sy) - p.y[i];
             let reach = q.rsum + margin;
             if hist[k] != 0.0 || dx * dx + dy * dy < reach * reach {
-                self.active_of[k] = w.i.len() as u32;
+                self.active_of[k] = count;
+                count += 1;
+            }
+        }
+        let count = count as usize;
+        let mut w = WorkList {
+            i: Vec::with_capacity(count),
+            jc: Vec::with_capacity(count),
+            kn: Vec::with_capacity(count),
+            rsum: Vec::with_capacity(count),
+            hist: Vec::with_capacity(count),
+            idx: Vec::with_capacity(count),
+            chunk_ends: Vec::with_capacity(self.chunk_ends.len()),
+            ..WorkList::default()
+        };
+        let mut chunk = 0;
+        for (k, q) in self.pairs.iter().enumerate() {
+            while self.chunk_ends.get(chunk).is_some_and(|&e| e <= k) {
+                w.chunk_ends.push(w.i.len());
+                chunk += 1;
+            }
+            if self.active_of[k] != INACTIVE {
                 w.i.push(q.i);
                 w.jc.push(pack_jc(q.j, q.sx, q.sy));
                 w.kn.push(q.kn);

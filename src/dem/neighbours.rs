@@ -136,6 +136,8 @@ pub fn build_pairs(p: &Particles, cell: &PeriodicCell, skin: f64, ec: f64) -> Gm
         local.sort_unstable_by_key(|q| (q.j, q.sx, q.sy));
         pairs.extend_from_slice(&local);
     }
+    // The list lives until the next rebuild: give back the spare capacity.
+    pairs.shrink_to_fit();
     Ok(pairs)
 }
 
