@@ -642,8 +642,12 @@ impl Assembly {
         };
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let n = self.particles.len();
-        self.disc_sums.clear();
-        self.disc_sums.resize(padded_len(n), [0.0; 4]);
+        if self.disc_sums.len() == padded_len(n) {
+            zero_sums(&mut self.disc_sums);
+        } else {
+            self.disc_sums.clear();
+            self.disc_sums.resize(padded_len(n), [0.0; 4]);
+        }
         // Only the parallel path writes the pair forces (for its gather); it overwrites every
         // entry, so the array is only resized (not cleared every step).
         if parallel {
@@ -1051,6 +1055,18 @@ fn gather(
             }
         }
         *s = acc;
+    }
+}
+
+/// Set every per-disc sum to zero, with the widest stores the CPU has (the generic loop the
+/// compiler emits for the baseline instruction set is several times slower).
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
+    "x86_64+avx2"
+))]
+fn zero_sums(sums: &mut [[f64; 4]]) {
+    for s in sums.iter_mut() {
+        *s = [0.0; 4];
     }
 }
 
