@@ -15,8 +15,8 @@
 
 use super::cell::PeriodicCell;
 use super::contact::{
-    evaluate_chunk, pack_hot, pack_jc, padded_len, pair_state, HotDisc, Kinematics, PairChunk,
-    PairForce, J_MASK,
+    evaluate_chunk, pack_hot, padded_len, pair_state, shift_code, HotDisc, Kinematics, PairChunk,
+    PairForce,
 };
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
@@ -107,8 +107,10 @@ const INACTIVE: u32 = u32::MAX;
 struct WorkList {
     /// First disc of each pair.
     i: Vec<u32>,
-    /// Partner and image shift, packed (see [`pack_jc`]).
-    jc: Vec<u32>,
+    /// Second disc of each pair.
+    j: Vec<u32>,
+    /// Image shift of each pair (see [`shift_code`]).
+    code: Vec<u8>,
     /// Normal stiffness (N/m).
     kn: Vec<f64>,
     /// `r_i + r_j` (m).
@@ -133,10 +135,11 @@ struct WorkList {
 impl WorkList {
     fn heap_bytes(&self) -> usize {
         4 * (self.i.capacity()
-            + self.jc.capacity()
+            + self.j.capacity()
             + self.idx.capacity()
             + self.adj_start.capacity()
             + self.adj.capacity())
+            + self.code.capacity()
             + 8 * (self.kn.capacity() + self.rsum.capacity() + self.hist.capacity())
             + std::mem::size_of::<usize>() * self.chunk_ends.capacity()
     }
@@ -454,12 +457,6 @@ impl Assembly {
     /// Rebuild the Verlet list now: wrap discs into the cell, carry the tangential history
     /// over to the new list, rebuild the adjacency. Forces must be re-evaluated after it.
     pub fn rebuild(&mut self) -> GmResult<()> {
-        if self.particles.len() > J_MASK as usize {
-            return Err(GmError::scene(format!(
-                "an RVE holds at most {} discs",
-                J_MASK
-            )));
-        }
         let jumps = wrap_into_cell(&mut self.particles, &self.cell);
         let mut old: HashMap<(u32, u32, i32, i32), f64> = HashMap::new();
         for (&h, &p) in self.act.hist.iter().zip(&self.act.idx) {
@@ -527,7 +524,8 @@ impl Assembly {
         let count = count as usize;
         let mut w = WorkList {
             i: Vec::with_capacity(count),
-            jc: Vec::with_capacity(count),
+            j: Vec::with_capacity(count),
+            code: Vec::with_capacity(count),
             kn: Vec::with_capacity(count),
             rsum: Vec::with_capacity(count),
             hist: Vec::with_capacity(count),
@@ -543,7 +541,8 @@ impl Assembly {
             }
             if self.active_of[k] != INACTIVE {
                 w.i.push(q.i);
-                w.jc.push(pack_jc(q.j, q.sx, q.sy));
+                w.j.push(q.j);
+                w.code.push(shift_code(q.sx, q.sy));
                 w.kn.push(q.kn);
                 w.rsum.push(q.rsum);
                 w.hist.push(hist[k]);
@@ -555,7 +554,7 @@ impl Assembly {
         }
         let (start, adj) = adjacency(
             p.len(),
-            w.i.iter().zip(&w.jc).map(|(&i, &jc)| (i, jc & J_MASK)),
+            w.i.iter().copied().zip(w.j.iter().copied()),
         );
         w.adj_start = start;
         w.adj = adj;
@@ -592,7 +591,6 @@ impl Assembly {
         let ok = [&p.x, &p.y, &p.vx, &p.vy, &p.omega, &p.inv_m, &p.inv_i]
             .iter()
             .all(|v| v.len() == n)
-            && n <= J_MASK as usize
             && self.pairs.iter().all(ok_pair)
             && hist.len() == m
             && adj_start.len() == n + 1
@@ -1021,7 +1019,8 @@ fn split_chunks<'a>(
         let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(f_len);
         let q = PairChunk {
             i: &w.i[start..end],
-            jc: &w.jc[start..end],
+            j: &w.j[start..end],
+            code: &w.code[start..end],
             kn: &w.kn[start..end],
             rsum: &w.rsum[start..end],
         };

@@ -164,26 +164,19 @@ pub fn pair_state(
     )
 }
 
-/// Bits of a packed partner index `jc = j | code << JC_SHIFT` that hold `j`; `code` is the
-/// [`shift_index`] of the pair's image shift.
-pub(crate) const J_MASK: u32 = (1 << JC_SHIFT) - 1;
-/// Position of the shift code in a packed partner index (discs are limited to `2^28`).
-pub(crate) const JC_SHIFT: u32 = 28;
-
-/// Pack the partner `j < 2^28` and the image shift `(sx, sy) ∈ {−1, 0, 1}²` of a pair into one
-/// `u32` (see [`J_MASK`]).
+/// Code (below 16) of the image shift `(sx, sy) ∈ {−1, 0, 1}²` of a pair, for the contact loop.
 #[inline]
-pub fn pack_jc(j: u32, sx: i32, sy: i32) -> u32 {
-    debug_assert!(j <= J_MASK);
-    j | ((shift_index(sx, sy) as u32) << JC_SHIFT)
+pub fn shift_code(sx: i32, sy: i32) -> u8 {
+    shift_index(sx, sy) as u8
 }
 
-/// A chunk of the working pair list as structure of arrays (all the same length): first disc
-/// `i`, packed partner and shift `jc` (see [`pack_jc`]), `kn` (N/m) and `rsum = r_i + r_j` (m).
+/// A chunk of the working pair list as structure of arrays (all the same length): discs `i`
+/// and `j`, image shift `code` (see [`shift_code`]), `kn` (N/m) and `rsum = r_i + r_j` (m).
 #[derive(Clone, Copy)]
 pub struct PairChunk<'a> {
     pub i: &'a [u32],
-    pub jc: &'a [u32],
+    pub j: &'a [u32],
+    pub code: &'a [u8],
     pub kn: &'a [f64],
     pub rsum: &'a [f64],
 }
@@ -297,19 +290,24 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         f: [[0.0; 4]; BLOCK],
     };
     let n = hist.len();
-    assert!(q.i.len() == n && q.jc.len() == n && q.kn.len() == n && q.rsum.len() == n);
+    assert!(
+        q.i.len() == n
+            && q.j.len() == n
+            && q.code.len() == n
+            && q.kn.len() == n
+            && q.rsum.len() == n
+    );
     let mut base = 0;
     while base < n {
         let len = (n - base).min(BLOCK);
         let end = base + len;
-        let (qi, qjc) = (&q.i[base..end], &q.jc[base..end]);
+        let (qi, qj, qc) = (&q.i[base..end], &q.j[base..end], &q.code[base..end]);
         // 1. Gather the relative geometry and motion (j minus i).
-        for (l, (&i, &jc)) in qi.iter().zip(qjc).enumerate() {
+        for (l, ((&i, &j), &code)) in qi.iter().zip(qj).zip(qc).enumerate() {
             // Bounds-checked on purpose: without the checks the compiler turns this loop into
             // vector gathers, which are slower than the scalar loads.
-            let (i, j) = (i as usize, (jc & J_MASK) as usize);
-            let code = (jc >> JC_SHIFT) as usize;
-            b.rel[l] = relative(&hot[i], &hot[j], &shifts[code]);
+            let (i, j) = (i as usize, j as usize);
+            b.rel[l] = relative(&hot[i], &hot[j], &shifts[code as usize & 15]);
             b.wsum[l] = wr[i] + wr[j];
         }
         // 2. The contact law: in place for a full block, through padded copies for a short
@@ -339,13 +337,13 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
             }
         }
         if SCATTER {
-            for (l, (&i, &jc)) in qi.iter().zip(qjc).enumerate() {
+            for (l, (&i, &j)) in qi.iter().zip(qj).enumerate() {
                 let f = b.f[l];
                 let a = &mut disc[i as usize & mask];
                 *a = std::array::from_fn(|m| a[m] + f[m]);
                 let fj: [f64; 4] =
                     std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
-                let c = &mut disc[(jc & J_MASK) as usize & mask];
+                let c = &mut disc[j as usize & mask];
                 *c = std::array::from_fn(|m| c[m] + fj[m]);
             }
         }
