@@ -502,9 +502,14 @@ impl Assembly {
 
     /// Refill the working list from the Verlet list at the current positions, with `hist` the
     /// tangential force of every pair of the Verlet list: the pairs whose gap is below the
-    /// margin or whose history is not zero.
+    /// margin `ACTIVE_MARGIN · skin` or whose history is not zero.
     fn set_work_list(&mut self, hist: &[f64]) {
-        let margin = ACTIVE_MARGIN * self.skin;
+        self.set_work_list_with(hist, ACTIVE_MARGIN * self.skin);
+    }
+
+    /// [`Self::set_work_list`] with the margin `margin` (m; [`Self::needs_refresh`] assumes
+    /// `ACTIVE_MARGIN · skin`, a larger one is always safe).
+    fn set_work_list_with(&mut self, hist: &[f64], margin: f64) {
         let p = &self.particles;
         // First pass: which pairs (so that the arrays get exactly their length).
         self.active_of.clear();
@@ -552,10 +557,7 @@ impl Assembly {
         while w.chunk_ends.len() < self.chunk_ends.len() {
             w.chunk_ends.push(w.i.len());
         }
-        let (start, adj) = adjacency(
-            p.len(),
-            w.i.iter().copied().zip(w.j.iter().copied()),
-        );
+        let (start, adj) = adjacency(p.len(), w.i.iter().copied().zip(w.j.iter().copied()));
         w.adj_start = start;
         w.adj = adj;
         w.h_inv = self.cell.inverse();
@@ -840,6 +842,10 @@ impl Assembly {
     /// positions: the same operations as the contact loop on the same inputs (positions, cell,
     /// `kn`, `rsum`, tangential force), so bitwise what the last evaluation produced.
     fn pair_geometry_force(&self, k: usize) -> ([f64; 4], PairForce) {
+        if self.corrupt {
+            // A loaded list that failed its check may index past the discs.
+            return ([0.0; 4], PairForce::default());
+        }
         let q = &self.pairs[k];
         let p = &self.particles;
         let (i, j) = (q.i as usize, q.j as usize);
@@ -1073,4 +1079,95 @@ fn zero_sums(sums: &mut [[f64; 4]]) {
 #[inline(always)]
 fn sign(v: f64) -> f64 {
     (v > 0.0) as i32 as f64 - (v < 0.0) as i32 as f64
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::error::ErrorKind;
+
+    fn small_rve() -> Assembly {
+        let mut scene = crate::rve::RveScene::default();
+        scene.particles.count = 150;
+        crate::rve::generate(&scene, &mut |_, _| {}).unwrap().0
+    }
+
+    /// Compress `a` along y for `steps` steps and return the stress of every step; with
+    /// `margin`, refill the working list with that margin (m) before every step.
+    fn compress(a: &mut Assembly, steps: usize, margin: Option<f64>) -> Vec<[u64; 4]> {
+        let rate = Mat2::new(1.0, 0.0, 0.0, 1.0 - 2e-5);
+        let mut h = a.cell.h;
+        let mut out = Vec::new();
+        for _ in 0..steps {
+            if let Some(m) = margin {
+                let hist: Vec<f64> = (0..a.pairs.len()).map(|p| a.hist_of(p)).collect();
+                a.set_work_list_with(&hist, m);
+            }
+            h = rate * h;
+            out.push(a.step_with_stress(&h).unwrap().map(f64::to_bits));
+        }
+        out
+    }
+
+    #[test]
+    fn results_do_not_depend_on_the_working_list() {
+        let base = small_rve();
+        let (mut a, mut b, mut c) = (base.clone(), base.clone(), base.clone());
+        let steps = 600;
+        let sa = compress(&mut a, steps, None);
+        // Refilled before every step, and with every pair of the Verlet list in it.
+        let sb = compress(&mut b, steps, Some(ACTIVE_MARGIN * base.skin));
+        let sc = compress(&mut c, steps, Some(f64::INFINITY));
+        assert!(a.contact_count() > 100);
+        assert!(
+            a.act.i.len() < a.pairs.len() && c.act.i.len() == c.pairs.len(),
+            "working list {} of {} pairs",
+            a.act.i.len(),
+            a.pairs.len()
+        );
+        assert!(sa == sb && sa == sc, "stress differs");
+        for m in [&b, &c] {
+            for k in 0..a.particles.len() {
+                assert_eq!(a.particles.x[k].to_bits(), m.particles.x[k].to_bits());
+                assert_eq!(a.particles.vy[k].to_bits(), m.particles.vy[k].to_bits());
+                assert_eq!(
+                    a.particles.omega[k].to_bits(),
+                    m.particles.omega[k].to_bits()
+                );
+            }
+        }
+        // Every pair that touches (from the geometry alone) is worked on.
+        for k in 0..a.pairs.len() {
+            if a.pair_force(k).fn_ > 0.0 {
+                assert_ne!(a.active_of[k], INACTIVE, "touching pair {k} left out");
+            }
+        }
+    }
+
+    #[test]
+    fn loaded_verlet_list_that_fails_its_check_is_corrupt_data() {
+        let a = small_rve();
+        let json = serde_json::to_value(&a).unwrap();
+        let bad_index = {
+            let mut v = json.clone();
+            v["pairs"][0]["j"] = serde_json::json!(a.particles.len() + 5);
+            v
+        };
+        let bad_hist = {
+            let mut v = json.clone();
+            v["hist"].as_array_mut().unwrap().pop();
+            v
+        };
+        for v in [bad_index, bad_hist] {
+            let mut b: Assembly = serde_json::from_value(v).unwrap();
+            assert_eq!(b.contact_count(), 0);
+            let h = b.cell.h;
+            assert_eq!(b.step(&h).unwrap_err().kind, ErrorKind::CorruptData);
+        }
+        // The intact state loads and continues.
+        let mut b: Assembly = serde_json::from_value(json).unwrap();
+        assert_eq!(b.contact_count(), a.contact_count());
+        let h = b.cell.h;
+        b.step(&h).unwrap();
+    }
 }
