@@ -77,7 +77,7 @@ pub struct Kinematics<'a> {
 /// Pairs evaluated per block: the block's geometry is gathered into short arrays, the contact
 /// law runs over them as a plain loop (the compiler turns it into vector instructions), and
 /// the results are scattered in pair order.
-const BLOCK: usize = 64;
+const BLOCK: usize = 128;
 /// Distance floor (m) that keeps `1/d` finite for coincident centres.
 const D_MIN: f64 = 1e-300;
 
