@@ -6,9 +6,18 @@
 //!    advance `v'` and `ω` by `dt`;
 //! 2. map positions affinely with `M = H_new H_old⁻¹` and add the fluctuation `v'·dt`;
 //! 3. set the cell to `H_new`; rebuild the Verlet list if motion could have brought a pair
-//!    outside it into contact;
+//!    outside it into contact, else refill the working list (below) if motion could have
+//!    closed the gap of a pair left out of it;
 //! 4. evaluate contact forces at the new positions, advancing the tangential history with the
 //!    relative motion over the step.
+//!
+//! Two-level list: the contact loop runs over a *working list*, the pairs of the Verlet list
+//! whose gap is below `ACTIVE_MARGIN · skin` or that carry tangential history, stored as
+//! structure of arrays with the history in place. The pairs left out cannot touch before the
+//! next refill, so their forces and history are exactly zero; every sum over pairs (disc sums,
+//! stress) runs in Verlet-list order from zero within fixed chunks of the Verlet list, so
+//! leaving out zero terms changes no bit: results do not depend on when the working list was
+//! refilled (nor on saving and loading, which keeps the Verlet list as `Vec<Pair>`).
 //!
 //! The same fixed chunks are used on any number of threads, so results are bitwise identical
 //! whatever the thread count.

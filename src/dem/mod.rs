@@ -4,7 +4,8 @@
 //! - [`particles`]: discs as structure-of-arrays.
 //! - [`cell`]: the periodic deformable cell (cell matrix `H`).
 //! - [`neighbours`]: Verlet list with skin, built with a bin grid in cell coordinates.
-//! - [`contact`]: contact geometry and the linear–Coulomb law over the pair list (the hot loop).
+//! - [`contact`]: contact geometry and the linear–Coulomb law over the working pair list (the
+//!   hot loop).
 //! - [`assembly`]: state of one RVE and the step that calls the stages in order.
 //! - [`rng`]: a small deterministic generator (bitwise identical on every machine).
 
