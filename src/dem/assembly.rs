@@ -582,10 +582,12 @@ impl Assembly {
     }
 
     /// Whether motion since the last refresh could have closed the margin of a pair left out
-    /// of the working list (the bound of [`Self::needs_rebuild`], from the refresh on).
+    /// of the working list: the bound of [`Self::needs_rebuild`] from the refresh on, with the
+    /// affine part taken over the longest branch a listed pair can reach between rebuilds,
+    /// `reach + skin` (m).
     fn needs_refresh(&self) -> bool {
         let m = self.cell.h * self.act.h_inv - Mat2::identity();
-        2.0 * (self.disp_bound - self.act.disp0) + m.norm() * self.reach
+        2.0 * (self.disp_bound - self.act.disp0) + m.norm() * (self.reach + self.skin)
             >= ACTIVE_SLACK * ACTIVE_MARGIN * self.skin
     }
 
