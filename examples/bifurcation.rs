@@ -40,6 +40,15 @@ fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
 
 type Mat3 = [[f64; 3]; 3];
 
+/// Per seed: the seed, then (axial strain %, value) series of q/p, det A, det A of Eq. 9, inclination.
+type Chart = (
+    u64,
+    Vec<(f64, f64)>,
+    Vec<(f64, f64)>,
+    Vec<(f64, f64)>,
+    Vec<(f64, f64)>,
+);
+
 /// `(min_θ det A(θ), band inclination from the horizontal, deg)` over normals every 0.25°.
 fn critical(d: &Mat3) -> (f64, f64) {
     let c = critical_band(d, 0.25);
@@ -226,15 +235,7 @@ fn main() {
     ];
     let labels: Vec<String> = charts.iter().map(|c| format!("seed {}", c.0)).collect();
     let mut c = plot::Canvas::new(1500, 520);
-    let pick = |f: &dyn Fn(
-        &(
-            u64,
-            Vec<(f64, f64)>,
-            Vec<(f64, f64)>,
-            Vec<(f64, f64)>,
-            Vec<(f64, f64)>,
-        ),
-    ) -> &Vec<(f64, f64)>| {
+    let pick = |f: &dyn Fn(&Chart) -> &Vec<(f64, f64)>| {
         charts
             .iter()
             .enumerate()
