@@ -26,7 +26,8 @@
 #[allow(dead_code, clippy::neg_cmp_op_on_partial_ord)]
 mod plot;
 
-use grainmat::material::{model_from_text, MaterialPoint, TangentKind};
+use grainmat::material::probe::{central_difference_tangent, drained_step};
+use grainmat::material::{model_from_text, TangentKind};
 use grainmat::rve::critical_band;
 use std::path::PathBuf;
 
@@ -53,23 +54,6 @@ type Chart = (
 fn critical(d: &Mat3) -> (f64, f64) {
     let c = critical_band(d, 0.25);
     (c.min_det, c.inclination_deg)
-}
-
-/// Central-difference stiffness about the increment `de` from the committed state (Pa).
-fn measured_tangent(p: &mut dyn MaterialPoint, de: &[f64; 3], h: f64) -> Mat3 {
-    let mut d = [[0.0; 3]; 3];
-    for k in 0..3 {
-        let mut up = *de;
-        let mut dn = *de;
-        up[k] += h;
-        dn[k] -= h;
-        let su = p.update(&up).expect("update").stress;
-        let sd = p.update(&dn).expect("update").stress;
-        for i in 0..3 {
-            d[i][k] = (su[i] - sd[i]) / (2.0 * h);
-        }
-    }
-    d
 }
 
 struct Row {
@@ -99,7 +83,7 @@ fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -
         if k % every == 0 {
             let s = p.stress();
             let (pp, q) = (-0.5 * (s[0] + s[1]), 0.5 * (s[1] - s[0]).abs());
-            let d = measured_tangent(p.as_mut(), &de, h);
+            let d = central_difference_tangent(p.as_mut(), &de, h).expect("tangent");
             let d9 = p
                 .update_with(&de, TangentKind::Elastic)
                 .expect("update")
@@ -120,12 +104,8 @@ fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -
         if -strain_tot[1] >= strain - 1e-12 {
             break;
         }
-        // Drained step: secant correction of the lateral strain until σxx = −p0.
-        for _ in 0..4 {
-            let r = p.update(&de).expect("update");
-            de[0] += 0.7 * (-p0 - r.stress[0]) / r.tangent[0][0];
-        }
-        p.update(&de).expect("update");
+        // Drained step: the lateral strain corrected until σxx = −p0.
+        drained_step(p.as_mut(), &mut de, -p0, 4).expect("drained step");
         p.commit();
         for i in 0..3 {
             strain_tot[i] += de[i];

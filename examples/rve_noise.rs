@@ -12,6 +12,7 @@
 //! `cargo run --release --example rve_noise -- [--particles N] [--at AXIAL,AXIAL,..] [--seed S]`
 
 use grainmat::material::model_from_text;
+use grainmat::material::probe::drained_step;
 
 fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
     args.iter()
@@ -38,11 +39,7 @@ fn main() {
         let mut de = [0.3e-3, -1e-3, 0.0];
         let mut ea = 0.0;
         while ea < target - 1e-12 {
-            for _ in 0..4 {
-                let r = p.update(&de).expect("update");
-                de[0] += 0.7 * (-300e3 - r.stress[0]) / r.tangent[0][0];
-            }
-            p.update(&de).expect("update");
+            drained_step(p.as_mut(), &mut de, -300e3, 4).expect("drained step");
             p.commit();
             ea += 1e-3;
         }

@@ -11,6 +11,7 @@ pub mod dem;
 pub mod drucker_prager;
 pub mod elastic;
 pub mod persist;
+pub mod probe;
 
 use crate::error::{GmError, GmResult};
 use crate::math::{Voigt, Voigt33};
