@@ -289,6 +289,23 @@ gm_status gm_state(const gm_point *point, double *values, size_t len, size_t *wr
 // `point` NULL or valid; `stress` NULL or valid for 3 doubles.
 gm_status gm_stress(const gm_point *point, double *stress);
 
+// Loss-of-ellipticity check of a tangent (Rice 1976), for hosts that look for shear bands: the
+// smallest determinant of the acoustic tensor `A(n) = Bᵀ D B` over band normals `n` every
+// `step_deg` degrees (`B` maps a jump `g` to the strain `sym(g ⊗ n)`). `min_det ≤ 0` means a band
+// of that orientation is admissible in a homogeneous state with incremental stiffness `D`.
+// `tangent`: 9 doubles, row-major, Voigt (xx, yy, xy) with engineering shear, Pa — as
+// `gm_update` returns it, or measured by finite differences of its stresses (the Eq. 9
+// estimate is elliptic by construction). `step_deg` in (0, 90]. On success writes `band[0]` =
+// min det A (Pa²), `band[1]` = angle of the critical normal from the x axis (deg, [0, 180)),
+// `band[2]` = inclination of the band itself from the x axis (deg, [0, 90]). Non-finite
+// entries or a bad step: `GM_ERR_INVALID_INPUT`. Pure function: thread-safe.
+//
+// # Safety
+// `tangent` NULL or valid for 9 doubles; `band` NULL or valid for 3 doubles.
+gm_status gm_critical_band(const double *tangent,
+                           double step_deg,
+                           double *band);
+
 // Save the COMMITTED state of a point (a pending trial is not saved) into a versioned,
 // checksummed envelope (see `grainmat::material::persist`). `len`/`*written` count bytes;
 // `*written` = bytes needed, also on `GM_ERR_BUFFER_TOO_SMALL`; `buf = NULL, len = 0` is a size

@@ -92,6 +92,10 @@ fn compile(name: &str, sources: &[&str], sanitize: bool) -> PathBuf {
 /// Run an executable with extra environment; assert success; return stdout.
 fn run(exe: &Path, env: &[(&str, Option<&str>)]) -> String {
     let mut cmd = Command::new(exe);
+    // cargo puts target/<profile> on LD_LIBRARY_PATH, which the dynamic loader searches before
+    // the programs' rpath: a libgrainmat.so left there by an older `cargo build` would be loaded
+    // instead of the fresh one in lib_dir().
+    cmd.env_remove("LD_LIBRARY_PATH");
     for (k, v) in env {
         match v {
             Some(v) => cmd.env(k, v),
@@ -151,6 +155,7 @@ fn batch_equals_singles_for_any_thread_count() {
     }
     // A malformed GM_NUM_THREADS is refused when the model is created.
     let out = Command::new(&exe)
+        .env_remove("LD_LIBRARY_PATH")
         .env("GM_NUM_THREADS", "two")
         .output()
         .unwrap();

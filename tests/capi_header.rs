@@ -89,6 +89,7 @@ fn header_declares_the_contract() {
         "gm_point_load",
         "gm_point_particles",
         "gm_point_contacts",
+        "gm_critical_band",
         "gm_last_error",
         "typedef uint32_t gm_status",
         "typedef struct gm_model gm_model",

@@ -237,7 +237,54 @@ fn quick_multiscale_dense_sand_response() {
         ev.last().unwrap() < &(evmax - 1e-5),
         "no dilation after the maximum compaction: {ev:?}"
     );
-    done(&["dem-sand"]);
+
+    // The same run with the loss-of-ellipticity probe at every increment: the probes are
+    // reverted, so the run itself is bitwise unchanged; the RVEs' measured response becomes
+    // about neutral against banding (min det A of the acoustic tensor near zero, against the
+    // Eq. 9 tangent's) long before the peak, with the critical band at about 50°.
+    let probed = set(&text, "ellipticity_every", "1");
+    let rp = run::run(&probed, &opts("dem-sand-probed")).unwrap();
+    assert_eq!(rp.rows.len(), r.rows.len());
+    for (a, b) in r.rows.iter().zip(&rp.rows) {
+        assert_eq!(
+            a.deviatoric_stress, b.deviatoric_stress,
+            "increment {}",
+            a.increment
+        );
+        assert_eq!(a.volumetric_strain, b.volumetric_strain);
+        assert!(a.ellipticity_median_ratio.is_nan());
+    }
+    let ratio: Vec<f64> = rp.rows[1..]
+        .iter()
+        .map(|w| w.ellipticity_median_ratio)
+        .collect();
+    println!("median det ratio per increment {ratio:?}");
+    assert!(ratio.iter().all(|x| x.is_finite()), "{ratio:?}");
+    assert!(
+        ratio[0] > 0.15,
+        "at 0.1 % the response is elliptic: {ratio:?}"
+    );
+    let late = &ratio[5..];
+    let late_mean = late.iter().sum::<f64>() / late.len() as f64;
+    assert!(
+        late_mean < 0.5 * ratio[0],
+        "no loss of stiffness against banding: {ratio:?}"
+    );
+    assert!(
+        ratio[3..].iter().any(|x| *x <= 0.05),
+        "never close to the loss of ellipticity: {ratio:?}"
+    );
+    for w in &rp.rows[1..] {
+        if w.ellipticity_lost_fraction >= 0.5 {
+            let a = w.ellipticity_band_inclination_deg;
+            assert!(
+                (40.0..70.0).contains(&a),
+                "band at {a}° (increment {})",
+                w.increment
+            );
+        }
+    }
+    done(&["dem-sand", "dem-sand-probed"]);
 }
 
 /// Below the DEM noise floor the residual stagnates: the stagnation test stops the iteration

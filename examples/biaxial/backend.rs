@@ -64,6 +64,15 @@ pub trait MaterialBackend {
     fn particles(&self, i: usize) -> Result<Vec<[f64; 3]>, MatError>;
     /// Contacts `[x1, y1, x2, y2, fn]` of point `i` (empty for closed-form laws).
     fn contacts(&self, i: usize) -> Result<Vec<[f64; 5]>, MatError>;
+    /// `gm_critical_band` of a tangent: `[min det A (Pa²), critical normal (deg), band
+    /// inclination (deg)]`. Backends without it return an error.
+    fn critical_band(&self, tangent: &[f64; 9]) -> Result<[f64; 3], MatError> {
+        let _ = tangent;
+        Err(MatError {
+            status: 0,
+            message: "this material backend has no gm_critical_band".into(),
+        })
+    }
 }
 
 /// In-host plane-strain linear elasticity with an initial stress; the reference the plugin's

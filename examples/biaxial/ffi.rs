@@ -57,6 +57,8 @@ struct Api {
     point_particles: unsafe extern "C" fn(*const GmPoint, *mut f64, usize, *mut usize) -> Status,
     point_contacts: unsafe extern "C" fn(*const GmPoint, *mut f64, usize, *mut usize) -> Status,
     last_error: unsafe extern "C" fn(*mut c_char, usize) -> usize,
+    /// Optional (a newer entry point): `None` if the library does not export it.
+    critical_band: Option<unsafe extern "C" fn(*const f64, f64, *mut f64) -> Status>,
 }
 
 /// ABI version this host was written against: the package version, encoded as the header's
@@ -162,6 +164,21 @@ macro_rules! sym {
     }};
 }
 
+/// As `sym!`, but `None` when the library does not export the symbol.
+macro_rules! sym_opt {
+    ($h:expr, $name:literal) => {{
+        let cname = concat!($name, "\0");
+        // SAFETY: `$h` is a live handle from dlopen and `cname` is NUL-terminated.
+        let p: *mut c_void = unsafe { libc::dlsym($h, cname.as_ptr() as *const c_char) };
+        if p.is_null() {
+            None
+        } else {
+            // SAFETY: as in `sym!`: the header's function of that name, transcribed in `Api`.
+            Some(unsafe { fn_from_symbol(p) })
+        }
+    }};
+}
+
 impl Library {
     /// `dlopen` the library at `path`, resolve all `gm_*` symbols and check the ABI version.
     pub fn open(path: &Path) -> Result<Library, String> {
@@ -196,6 +213,7 @@ impl Library {
             point_particles: sym!(h, "gm_point_particles"),
             point_contacts: sym!(h, "gm_point_contacts"),
             last_error: sym!(h, "gm_last_error"),
+            critical_band: sym_opt!(h, "gm_critical_band"),
         };
         // SAFETY: plain C calls without arguments; the version string is static per the ABI.
         let (abi, version) = unsafe {
@@ -409,6 +427,20 @@ impl MaterialBackend for Plugin {
     }
     fn state_names(&self) -> Vec<String> {
         self.names.clone()
+    }
+    fn critical_band(&self, tangent: &[f64; 9]) -> Result<[f64; 3], MatError> {
+        let f = self.lib.api.critical_band.ok_or_else(|| MatError {
+            status: 0,
+            message: format!(
+                "{} does not export gm_critical_band (an older grainmat)",
+                self.lib.path.display()
+            ),
+        })?;
+        let mut band = [0.0; 3];
+        // SAFETY: 9 doubles in, room for 3 out, as the ABI specifies; a pure function.
+        let st = unsafe { f(tangent.as_ptr(), 0.5, band.as_mut_ptr()) };
+        self.lib.check(st, "gm_critical_band")?;
+        Ok(band)
     }
     fn update_batch(&mut self, dstrain: &[[f64; 3]], out: &mut BatchOut) -> Result<(), MatError> {
         let n = self.points.len();

@@ -13,6 +13,7 @@
 mod analysis;
 mod backend;
 mod checkpoint;
+mod ellipticity;
 mod ffi;
 mod figures;
 mod linalg;

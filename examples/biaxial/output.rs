@@ -39,11 +39,27 @@ pub struct Row {
     /// Wall time of the increment and the part spent in the plugin (s).
     pub wall_s: f64,
     pub material_s: f64,
+    /// Fraction of the Gauss points whose measured response admits a band (`[output]
+    /// ellipticity_every`; NaN when not probed at this increment).
+    #[serde(default = "nan")]
+    pub ellipticity_lost_fraction: f64,
+    /// Median over the Gauss points of `min det A(measured) / min det A(committed tangent)`
+    /// (1: as stiff against banding as the Eq. 9 estimate; ≤ 0: a band is admissible; NaN
+    /// when not probed).
+    #[serde(default = "nan")]
+    pub ellipticity_median_ratio: f64,
+    /// Median critical band inclination from the x axis over those points (deg; NaN if none).
+    #[serde(default = "nan")]
+    pub ellipticity_band_inclination_deg: f64,
     /// Relative residual after every iteration, `;`-separated.
     pub residual_history: String,
 }
 
-pub const CSV_HEADER: &str = "increment,axial_strain,deviatoric_stress_Pa,mean_stress_Pa,volumetric_strain,platen_force_N_per_m,bottom_force_N_per_m,mean_gp_axial_stress_Pa,mean_gp_lateral_stress_Pa,iterations,cutbacks,dem_steps,residual,cov_deq,wall_s,material_s,residual_history";
+fn nan() -> f64 {
+    f64::NAN
+}
+
+pub const CSV_HEADER: &str = "increment,axial_strain,deviatoric_stress_Pa,mean_stress_Pa,volumetric_strain,platen_force_N_per_m,bottom_force_N_per_m,mean_gp_axial_stress_Pa,mean_gp_lateral_stress_Pa,iterations,cutbacks,dem_steps,residual,cov_deq,wall_s,material_s,ellipticity_lost_fraction,ellipticity_median_ratio,ellipticity_band_inclination_deg,residual_history";
 
 /// Write the whole curve (rewritten after every increment: a few hundred lines at most).
 pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
@@ -52,7 +68,7 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:.6},{:.6},{}",
+            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:.6},{:.6},{},{},{},{}",
             r.increment,
             r.axial_strain,
             r.deviatoric_stress,
@@ -69,6 +85,9 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.cov_deq,
             r.wall_s,
             r.material_s,
+            r.ellipticity_lost_fraction,
+            r.ellipticity_median_ratio,
+            r.ellipticity_band_inclination_deg,
             r.residual_history
         );
     }
@@ -90,6 +109,8 @@ pub struct CellFields<'a> {
     pub stress: &'a [[f64; 3]],
     pub state_names: &'a [String],
     pub states: &'a [Vec<f64>],
+    /// The last loss-of-ellipticity probe (per Gauss point), if any.
+    pub ellipticity: Option<&'a crate::ellipticity::Ellipticity>,
 }
 
 fn cell_avg<T>(v: &[T], e: usize, f: impl Fn(&T) -> f64) -> f64 {
@@ -180,6 +201,14 @@ pub fn write_vtu(path: &Path, c: &CellFields) -> std::io::Result<()> {
     for (k, name) in c.state_names.iter().enumerate() {
         scal(&mut s, &format!("state_{name}"), &|e| {
             cell_avg(c.states, e, |v| v[k])
+        });
+    }
+    if let Some(el) = c.ellipticity {
+        scal(&mut s, "ellipticity_ratio", &|e| {
+            cell_avg(&el.ratio, e, |v| *v)
+        });
+        scal(&mut s, "band_inclination_deg", &|e| {
+            cell_avg(&el.inclination_deg, e, |v| *v)
         });
     }
     s.push_str("</CellData>\n</Piece>\n</UnstructuredGrid>\n</VTKFile>\n");

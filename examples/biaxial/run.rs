@@ -3,6 +3,7 @@
 use crate::analysis::{self, Tracker};
 use crate::backend::MaterialBackend;
 use crate::checkpoint::{self, Checkpoint};
+use crate::ellipticity::{self, Ellipticity};
 use crate::figures;
 use crate::output::{self, deviatoric_strain, CellFields, Row};
 use crate::scene::Scene;
@@ -128,6 +129,9 @@ impl Ctx<'_> {
             cov_deq: inc.map_or(0.0, |r| analysis::cov_deq(&r.dstrain)),
             wall_s: wall,
             material_s: inc.map_or(0.0, |r| r.material_s),
+            ellipticity_lost_fraction: f64::NAN,
+            ellipticity_median_ratio: f64::NAN,
+            ellipticity_band_inclination_deg: f64::NAN,
             residual_history: inc.map_or(String::new(), |r| {
                 r.residuals
                     .iter()
@@ -138,7 +142,12 @@ impl Ctx<'_> {
         }
     }
 
-    fn save_vtu(&self, s: &Solver, pvd: &mut Vec<(f64, String)>) -> Result<(), String> {
+    fn save_vtu(
+        &self,
+        s: &Solver,
+        pvd: &mut Vec<(f64, String)>,
+        ellipticity: Option<&Ellipticity>,
+    ) -> Result<(), String> {
         if !self.scene.output.vtu {
             return Ok(());
         }
@@ -153,6 +162,7 @@ impl Ctx<'_> {
                 stress: &s.state.stress,
                 state_names: &self.names,
                 states: &states,
+                ellipticity,
             },
         )
         .map_err(|e| e.to_string())?;
@@ -205,6 +215,13 @@ pub fn run_with(
     let mut solver = Solver::new(&fem, scene, backend)?;
     solver.verbose = opts.verbose;
     let names = solver.mat.state_names();
+    if scene.output.ellipticity_every > 0 {
+        // Fail now rather than at every probe if the library cannot do it.
+        solver
+            .mat
+            .critical_band(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+            .map_err(|e| format!("output.ellipticity_every: {e}"))?;
+    }
     let ctx = Ctx {
         fem: &fem,
         scene,
@@ -218,6 +235,9 @@ pub fn run_with(
     let mut pvd: Vec<(f64, String)>;
     let mut wall0 = 0.0;
     let mut histories: Vec<Vec<f64>> = Vec::new();
+    // The latest loss-of-ellipticity probe (for the VTU files) and the time spent probing.
+    let mut last_ellipticity: Option<Ellipticity> = None;
+    let mut probe_s = 0.0;
     let resumed = opts.resume;
     if opts.resume {
         let c = checkpoint::read(&ckpt_path)?;
@@ -240,7 +260,7 @@ pub fn run_with(
         tracker = Tracker::default();
         pvd = Vec::new();
         output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
-        ctx.save_vtu(&solver, &mut pvd)?;
+        ctx.save_vtu(&solver, &mut pvd, last_ellipticity.as_ref())?;
     }
     let target = scene.loading.axial_strain;
     let pb = if opts.quiet {
@@ -278,6 +298,45 @@ pub fn run_with(
             &res.reactions,
             t0.elapsed().as_secs_f64(),
         );
+        let every = scene.output.ellipticity_every;
+        let mut row = row;
+        if every > 0 && solver.state.increments % every == 0 {
+            let t = Instant::now();
+            match ellipticity::probe(
+                &mut *solver.mat,
+                &res.dstrain,
+                &solver.state.tangent,
+                scene.output.ellipticity_probe,
+            ) {
+                Ok(e) => {
+                    row.ellipticity_lost_fraction = e.lost_fraction();
+                    row.ellipticity_median_ratio = e.median_ratio();
+                    row.ellipticity_band_inclination_deg = e.median_inclination_lost();
+                    let first = row.ellipticity_lost_fraction >= 0.5
+                        && !rows.iter().any(|r| r.ellipticity_lost_fraction >= 0.5);
+                    if first && scene.output.pictures {
+                        figures::contour(
+                            &out.join("ellipticity_onset.png"),
+                            &fem,
+                            &solver.state.u,
+                            &e.ratio,
+                            &format!(
+                                "min det A / Eq. 9, ea = {:.2}%",
+                                100.0 * solver.state.axial_strain
+                            ),
+                            "det ratio",
+                            &[],
+                        )?;
+                    }
+                    last_ellipticity = Some(e);
+                }
+                Err(e) => eprintln!(
+                    "warning: increment {}: ellipticity probe failed: {e}",
+                    solver.state.increments
+                ),
+            }
+            probe_s += t.elapsed().as_secs_f64();
+        }
         histories.push(res.residuals.clone());
         let confirmed = tracker.feed(
             row.cov_deq,
@@ -307,7 +366,7 @@ pub fn run_with(
             .stop_after
             .is_some_and(|n| solver.state.increments >= n);
         if solver.state.increments % save_every == 0 || done || stop_next {
-            ctx.save_vtu(&solver, &mut pvd)?;
+            ctx.save_vtu(&solver, &mut pvd, last_ellipticity.as_ref())?;
             if scene.output.checkpoint {
                 let points = solver.mat.save().map_err(|e| e.to_string())?;
                 checkpoint::write(
@@ -405,6 +464,8 @@ pub fn run_with(
             )?;
         }
     }
+    // First increment at which half of the probed points admit a band.
+    let ellipticity_onset = rows.iter().find(|r| r.ellipticity_lost_fraction >= 0.5);
     let wall = wall0 + t_start.elapsed().as_secs_f64();
     let mat_s = solver.material_time;
     let status = match (&failure, stopped) {
@@ -447,6 +508,9 @@ pub fn run_with(
         "material_fraction": mat_s / wall.max(1e-12),
         "material_wall_s_per_rve_update": mat_s / st.rve_updates.max(1) as f64,
         "resumed": resumed,
+        "ellipticity_loss_axial_strain": ellipticity_onset.map(|r| r.axial_strain),
+        "ellipticity_band_inclination_deg": ellipticity_onset.map(|r| r.ellipticity_band_inclination_deg),
+        "ellipticity_probe_s": probe_s,
     });
     output::write_atomic(
         &out.join("summary.json"),

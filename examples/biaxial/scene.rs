@@ -163,9 +163,20 @@ pub struct OutputScene {
     pub pictures: bool,
     #[serde(default = "yes")]
     pub checkpoint: bool,
+    /// Measure the loss-of-ellipticity indicator of every Gauss point every this many
+    /// increments (0: never; six extra batch updates each time, reverted; see
+    /// examples/biaxial/ellipticity.rs).
+    #[serde(default)]
+    pub ellipticity_every: usize,
+    /// Probe strain of that measurement relative to each point's last increment (max norm).
+    #[serde(default = "default_ellipticity_probe")]
+    pub ellipticity_probe: f64,
 }
 fn default_save_every() -> usize {
     10
+}
+fn default_ellipticity_probe() -> f64 {
+    0.1
 }
 fn yes() -> bool {
     true
@@ -300,6 +311,12 @@ impl Scene {
         }
         if self.output.save_every == 0 {
             return Err("output.save_every must be >= 1".into());
+        }
+        let pr = self.output.ellipticity_probe;
+        if !(pr > 0.0 && pr < 1.0) {
+            return Err(format!(
+                "output.ellipticity_probe = {pr} must be in (0, 1) (keep the probes on the loading branch)"
+            ));
         }
         Ok(())
     }

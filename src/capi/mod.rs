@@ -843,6 +843,47 @@ pub unsafe extern "C" fn gm_stress(point: *const gm_point, stress: *mut f64) -> 
     })
 }
 
+/// Loss-of-ellipticity check of a tangent (Rice 1976), for hosts that look for shear bands: the
+/// smallest determinant of the acoustic tensor `A(n) = Bᵀ D B` over band normals `n` every
+/// `step_deg` degrees (`B` maps a jump `g` to the strain `sym(g ⊗ n)`). `min_det ≤ 0` means a band
+/// of that orientation is admissible in a homogeneous state with incremental stiffness `D`.
+/// `tangent`: 9 doubles, row-major, Voigt (xx, yy, xy) with engineering shear, Pa — as
+/// `gm_update` returns it, or measured by finite differences of its stresses (the Eq. 9
+/// estimate is elliptic by construction). `step_deg` in (0, 90]. On success writes `band[0]` =
+/// min det A (Pa²), `band[1]` = angle of the critical normal from the x axis (deg, [0, 180)),
+/// `band[2]` = inclination of the band itself from the x axis (deg, [0, 90]). Non-finite
+/// entries or a bad step: `GM_ERR_INVALID_INPUT`. Pure function: thread-safe.
+///
+/// # Safety
+/// `tangent` NULL or valid for 9 doubles; `band` NULL or valid for 3 doubles.
+#[no_mangle]
+pub unsafe extern "C" fn gm_critical_band(
+    tangent: *const f64,
+    step_deg: f64,
+    band: *mut f64,
+) -> gm_status {
+    boundary("gm_critical_band", || {
+        nonnull!(tangent, band);
+        // SAFETY: checked non-NULL; 9 doubles per contract.
+        let t = unsafe { std::slice::from_raw_parts(tangent, 9) };
+        if !t.iter().all(|x| x.is_finite()) {
+            return Err(GmError::input(format!(
+                "tangent has a non-finite entry: {t:?}"
+            )));
+        }
+        if !(step_deg > 0.0 && step_deg <= 90.0) {
+            return Err(GmError::input(format!(
+                "step_deg = {step_deg} must be in (0, 90]"
+            )));
+        }
+        let d = [[t[0], t[1], t[2]], [t[3], t[4], t[5]], [t[6], t[7], t[8]]];
+        let c = crate::rve::critical_band(&d, step_deg);
+        // SAFETY: checked non-NULL; room for 3 doubles per contract.
+        unsafe { write_slice(band, &[c.min_det, c.normal_deg, c.inclination_deg]) };
+        Ok(())
+    })
+}
+
 /// Save the COMMITTED state of a point (a pending trial is not saved) into a versioned,
 /// checksummed envelope (see `grainmat::material::persist`). `len`/`*written` count bytes;
 /// `*written` = bytes needed, also on `GM_ERR_BUFFER_TOO_SMALL`; `buf = NULL, len = 0` is a size

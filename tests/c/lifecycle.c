@@ -387,6 +387,41 @@ static void model_outlives_points(void) {
     gm_point_free(p);
 }
 
+/* gm_critical_band: elasticity from the plugin is elliptic with det A = (lambda + 2 mu) mu for
+ * every normal; a tangent with a negative shear stiffness is not, at the known orientation; bad
+ * input is refused and leaves the output alone. */
+static void critical_band(void) {
+    gm_model *m = NULL;
+    gm_point *p = NULL;
+    CHECK_OK(gm_model_new(ELASTIC, &m));
+    CHECK_OK(gm_init_point(m, 0, &p));
+    double de[3] = {1e-5, -2e-5, 0.0}, s[3], t[9], r;
+    CHECK_OK(gm_update(p, de, s, t, &r));
+    double band[3];
+    CHECK_OK(gm_critical_band(t, 1.0, band));
+    const double e = 2e8, nu = 0.25, mu = e / (2 * (1 + nu)), lam = e * nu / ((1 + nu) * (1 - 2 * nu));
+    CHECK(fabs(band[0] - (lam + 2 * mu) * mu) < 1e-9 * (lam + 2 * mu) * mu);
+    /* x-y frame: a negative shear stiffness; the most critical normal is x (D11 > D22), so the
+     * band is vertical. */
+    const double soft[9] = {120e6, 30e6, 0, 30e6, 80e6, 0, 0, 0, -2e6};
+    CHECK_OK(gm_critical_band(soft, 0.5, band));
+    CHECK(fabs(band[0] - 120e6 * -2e6) < 1e-6 * 240e12);
+    CHECK(fabs(band[1]) < 1e-12 && fabs(band[2] - 90.0) < 1e-9);
+    fill(band, 3);
+    CHECK_STATUS(gm_critical_band(NULL, 1.0, band), GM_ERR_NULL_ARGUMENT);
+    CHECK_STATUS(gm_critical_band(soft, 1.0, NULL), GM_ERR_NULL_ARGUMENT);
+    CHECK_STATUS(gm_critical_band(soft, 0.0, band), GM_ERR_INVALID_INPUT);
+    CHECK(last_error_contains("step_deg"));
+    CHECK_STATUS(gm_critical_band(soft, 91.0, band), GM_ERR_INVALID_INPUT);
+    double bad[9];
+    memcpy(bad, soft, sizeof bad);
+    bad[4] = NAN;
+    CHECK_STATUS(gm_critical_band(bad, 1.0, band), GM_ERR_INVALID_INPUT);
+    CHECK(untouched(band, 3));
+    gm_point_free(p);
+    gm_model_free(m);
+}
+
 int main(void) {
     versions();
     exact_elasticity();
@@ -398,6 +433,7 @@ int main(void) {
     save_load_continuation();
     error_paths();
     model_outlives_points();
+    critical_band();
     puts("lifecycle: all checks passed");
     return 0;
 }

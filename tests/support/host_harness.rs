@@ -8,6 +8,8 @@ mod analysis;
 mod backend;
 #[path = "../../examples/biaxial/checkpoint.rs"]
 mod checkpoint;
+#[path = "../../examples/biaxial/ellipticity.rs"]
+mod ellipticity;
 #[path = "../../examples/biaxial/ffi.rs"]
 mod ffi;
 #[path = "../../examples/biaxial/figures.rs"]

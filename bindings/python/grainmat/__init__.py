@@ -87,6 +87,7 @@ def _load():
         "gm_point_load": (_ST, [_P, _c.POINTER(_c.c_uint8), _c.c_size_t, _c.POINTER(_P)]),
         "gm_point_particles": (_ST, [_P, _D, _c.c_size_t, _SZ]),
         "gm_point_contacts": (_ST, [_P, _D, _c.c_size_t, _SZ]),
+        "gm_critical_band": (_ST, [_D, _c.c_double, _D]),
         "gm_last_error": (_c.c_size_t, [_c.c_char_p, _c.c_size_t]),
     }
     for name, (res, args) in sig.items():
