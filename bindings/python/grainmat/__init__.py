@@ -19,7 +19,7 @@ from pathlib import Path as _Path
 import numpy as _np
 
 __all__ = [
-    "GrainmatError", "Model", "Point", "abi_version", "version", "library_path",
+    "GrainmatError", "Model", "Point", "abi_version", "version", "library_path", "critical_band",
     "TANGENT_ELASTIC", "TANGENT_CONSISTENT", "TANGENT_SECANT", "STATUS_NAMES",
 ]
 
@@ -131,6 +131,18 @@ def abi_version():
 def version():
     """Crate version string of the loaded library."""
     return _lib.gm_version_string().decode()
+
+
+def critical_band(tangent, step_deg=0.5):
+    """Loss-of-ellipticity check of a 3x3 tangent (Voigt xx, yy, xy, engineering shear, Pa):
+    returns (min det A (Pa^2), critical normal angle (deg), band inclination from x (deg)).
+    min det A <= 0: a shear band of that orientation is admissible (Rice 1976)."""
+    t = _np.ascontiguousarray(tangent, dtype=_np.float64)
+    if t.shape != (3, 3):
+        raise ValueError(f"tangent must have shape (3, 3), got {t.shape}")
+    out = _np.zeros(3)
+    _check(_lib.gm_critical_band(_dptr(t), float(step_deg), _dptr(out)))
+    return float(out[0]), float(out[1]), float(out[2])
 
 
 def _tangent_code(tangent):

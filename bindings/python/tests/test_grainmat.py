@@ -48,6 +48,24 @@ class Elastic(unittest.TestCase):
         self.assertEqual(p.contacts().shape, (0, 5))
 
 
+class CriticalBand(unittest.TestCase):
+    def test_elastic_is_elliptic_and_a_soft_shear_mode_is_found(self):
+        E, nu = 2e8, 0.25
+        mu, lam = E / (2 * (1 + nu)), E * nu / ((1 + nu) * (1 - 2 * nu))
+        det, _, _ = gm.critical_band(plane_strain(E, nu))
+        self.assertAlmostEqual(det, (lam + 2 * mu) * mu, delta=1e-9 * (lam + 2 * mu) * mu)
+        soft = np.array([[120e6, 30e6, 0], [30e6, 80e6, 0], [0, 0, -2e6]])
+        det, normal, incl = gm.critical_band(soft)
+        self.assertAlmostEqual(det, 120e6 * -2e6, delta=1e-6 * 240e12)
+        self.assertAlmostEqual(normal, 0.0)
+        self.assertAlmostEqual(incl, 90.0)
+        with self.assertRaises(gm.GrainmatError) as e:
+            gm.critical_band(soft, step_deg=0.0)
+        self.assertEqual(e.exception.status, gm.ERR_INVALID_INPUT)
+        with self.assertRaises(ValueError):
+            gm.critical_band(np.zeros(3))
+
+
 class Errors(unittest.TestCase):
     def test_unknown_key_is_named(self):
         with self.assertRaises(gm.GrainmatError) as cm:
