@@ -335,7 +335,10 @@ pub fn run_with(
                     solver.state.increments
                 ),
             }
-            probe_s += t.elapsed().as_secs_f64();
+            let dt = t.elapsed().as_secs_f64();
+            probe_s += dt;
+            // Plugin time (the probe is batch updates and a revert).
+            solver.material_time += dt;
         }
         histories.push(res.residuals.clone());
         let confirmed = tracker.feed(
