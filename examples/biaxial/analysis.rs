@@ -24,6 +24,11 @@ pub struct Tracker {
     pub onset_axial: Option<f64>,
     pub onset_increment: Option<usize>,
     pub onset_strain: Vec<[f64; 3]>,
+    /// Mean `Fa` of the Gauss points whose `Δεq` in the onset increment is at least half the
+    /// largest, and of the others, when the onset was confirmed (before the band has gone past
+    /// its peak; compare `fa_inside_band` at the end).
+    #[serde(default)]
+    pub fa_at_onset: Option<(f64, f64)>,
 }
 
 /// Coefficient of variation of the incremental εq over the Gauss points.
@@ -70,6 +75,25 @@ impl Tracker {
             self.streak = 0;
         }
         false
+    }
+
+    /// Record `fa_at_onset` from the onset increment's strain increments and every point's `Fa`.
+    pub fn record_fa_at_onset(&mut self, dstrain: &[[f64; 3]], fa: &[f64]) {
+        let d: Vec<f64> = dstrain.iter().map(deviatoric_strain).collect();
+        let max = d.iter().copied().fold(0.0f64, f64::max);
+        let (mut si, mut ni, mut so, mut no) = (0.0, 0usize, 0.0, 0usize);
+        for (x, f) in d.iter().zip(fa) {
+            if *x >= 0.5 * max {
+                si += f;
+                ni += 1;
+            } else {
+                so += f;
+                no += 1;
+            }
+        }
+        if ni > 0 && no > 0 {
+            self.fa_at_onset = Some((si / ni as f64, so / no as f64));
+        }
     }
 
     /// εq of the strain accumulated since the onset (total strain without onset) per GP.

@@ -360,8 +360,15 @@ pub fn run_with(
             solver.state.cutbacks,
             res.residuals.last().copied().unwrap_or(0.0)
         ));
-        if confirmed && scene.output.pictures {
-            ctx.contours(&solver, "onset", &[])?;
+        if confirmed {
+            if let Some(k) = ctx.fa {
+                let st = solver.mat.states().map_err(|e| e.to_string())?;
+                let fa: Vec<f64> = st.iter().map(|v| v[k]).collect();
+                tracker.record_fa_at_onset(&res.dstrain, &fa);
+            }
+            if scene.output.pictures {
+                ctx.contours(&solver, "onset", &[])?;
+            }
         }
         output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
         let done = solver.state.axial_strain >= target * (1.0 - 1e-12);
@@ -496,6 +503,8 @@ pub fn run_with(
         "band_cells": band.cells.iter().filter(|b| **b).count(),
         "fa_inside_band": fa_in_out.and_then(|x| x.0),
         "fa_outside_band": fa_in_out.and_then(|x| x.1),
+        "fa_high_strain_at_onset": tracker.fa_at_onset.map(|x| x.0),
+        "fa_rest_at_onset": tracker.fa_at_onset.map(|x| x.1),
         "force_networks": networks,
         "increments": st.increments,
         "newton_iterations": st.newton_iterations,
