@@ -171,6 +171,53 @@ impl Ctx<'_> {
         output::write_pvd(&self.out.join("biaxial.pvd"), pvd).map_err(|e| e.to_string())
     }
 
+    /// Measure the loss-of-ellipticity indicators after a converged increment, fill the row's
+    /// columns and draw the map at the first probe where half of the points admit a band.
+    /// A failed probe (an RVE that cannot follow a perturbation) is reported and skipped.
+    fn probe_ellipticity(
+        &self,
+        solver: &mut Solver,
+        res: &IncrementResult,
+        row: &mut Row,
+        rows: &[Row],
+    ) -> Result<Option<Ellipticity>, String> {
+        let e = match ellipticity::probe(
+            &mut *solver.mat,
+            &res.dstrain,
+            &solver.state.tangent,
+            self.scene.output.ellipticity_probe,
+        ) {
+            Ok(e) => e,
+            Err(e) => {
+                eprintln!(
+                    "warning: increment {}: ellipticity probe failed: {e}",
+                    solver.state.increments
+                );
+                return Ok(None);
+            }
+        };
+        row.ellipticity_lost_fraction = e.lost_fraction();
+        row.ellipticity_median_ratio = e.median_ratio();
+        row.ellipticity_band_inclination_deg = e.median_inclination_lost();
+        let first = row.ellipticity_lost_fraction >= 0.5
+            && !rows.iter().any(|r| r.ellipticity_lost_fraction >= 0.5);
+        if first && self.scene.output.pictures {
+            figures::contour(
+                &self.out.join("ellipticity_onset.png"),
+                self.fem,
+                &solver.state.u,
+                &e.ratio,
+                &format!(
+                    "min det A / Eq. 9, ea = {:.2}%",
+                    100.0 * solver.state.axial_strain
+                ),
+                "det ratio",
+                &[],
+            )?;
+        }
+        Ok(Some(e))
+    }
+
     fn contours(&self, s: &Solver, tag: &str, marks: &[figures::Mark]) -> Result<(), String> {
         let eq: Vec<f64> = s.state.strain.iter().map(deviatoric_strain).collect();
         let pct = 100.0 * s.state.axial_strain;
@@ -298,42 +345,12 @@ pub fn run_with(
             &res.reactions,
             t0.elapsed().as_secs_f64(),
         );
-        let every = scene.output.ellipticity_every;
         let mut row = row;
+        let every = scene.output.ellipticity_every;
         if every > 0 && solver.state.increments % every == 0 {
             let t = Instant::now();
-            match ellipticity::probe(
-                &mut *solver.mat,
-                &res.dstrain,
-                &solver.state.tangent,
-                scene.output.ellipticity_probe,
-            ) {
-                Ok(e) => {
-                    row.ellipticity_lost_fraction = e.lost_fraction();
-                    row.ellipticity_median_ratio = e.median_ratio();
-                    row.ellipticity_band_inclination_deg = e.median_inclination_lost();
-                    let first = row.ellipticity_lost_fraction >= 0.5
-                        && !rows.iter().any(|r| r.ellipticity_lost_fraction >= 0.5);
-                    if first && scene.output.pictures {
-                        figures::contour(
-                            &out.join("ellipticity_onset.png"),
-                            &fem,
-                            &solver.state.u,
-                            &e.ratio,
-                            &format!(
-                                "min det A / Eq. 9, ea = {:.2}%",
-                                100.0 * solver.state.axial_strain
-                            ),
-                            "det ratio",
-                            &[],
-                        )?;
-                    }
-                    last_ellipticity = Some(e);
-                }
-                Err(e) => eprintln!(
-                    "warning: increment {}: ellipticity probe failed: {e}",
-                    solver.state.increments
-                ),
+            if let Some(e) = ctx.probe_ellipticity(&mut solver, &res, &mut row, &rows)? {
+                last_ellipticity = Some(e);
             }
             let dt = t.elapsed().as_secs_f64();
             probe_s += dt;
