@@ -31,13 +31,9 @@ use grainmat::material::{model_from_text, TangentKind};
 use grainmat::rve::critical_band;
 use std::path::PathBuf;
 
-fn arg<T: std::str::FromStr>(args: &[String], name: &str, default: T) -> T {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .map(|v| v.parse().unwrap_or_else(|_| panic!("bad value for {name}")))
-        .unwrap_or(default)
-}
+#[path = "support/args.rs"]
+mod args;
+use args::arg;
 
 type Mat3 = [[f64; 3]; 3];
 
