@@ -247,6 +247,10 @@ pub const PRESETS: &[(&str, &str)] = &[
         "fast-imperfect",
         include_str!("presets/fast-imperfect.toml"),
     ),
+    (
+        "fine-imperfect",
+        include_str!("presets/fine-imperfect.toml"),
+    ),
     ("quick", include_str!("presets/quick.toml")),
     ("elastic", include_str!("presets/elastic.toml")),
     (
