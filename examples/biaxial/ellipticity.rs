@@ -29,29 +29,28 @@ impl Ellipticity {
 
     /// Median of the ratio over all points.
     pub fn median_ratio(&self) -> f64 {
-        let mut v = self.ratio.clone();
-        if v.is_empty() {
-            return f64::NAN;
-        }
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+        median(self.ratio.clone())
     }
 
     /// Median of the critical inclination over the points that admit a band (NaN if none).
     pub fn median_inclination_lost(&self) -> f64 {
-        let mut v: Vec<f64> = self
+        let lost = self
             .ratio
             .iter()
             .zip(&self.inclination_deg)
             .filter(|(r, _)| **r <= 0.0)
-            .map(|(_, a)| *a)
-            .collect();
-        if v.is_empty() {
-            return f64::NAN;
-        }
-        v.sort_by(f64::total_cmp);
-        v[v.len() / 2]
+            .map(|(_, a)| *a);
+        median(lost.collect())
     }
+}
+
+/// Middle value of `v` after sorting (the upper one of an even count; NaN if empty).
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 /// Measure the indicators about each point's last increment `dstrain` (committed state, Voigt,
