@@ -259,6 +259,11 @@ fn quick_multiscale_dense_sand_response() {
         .map(|w| w.ellipticity_median_ratio)
         .collect();
     println!("median det ratio per increment {ratio:?}");
+    let lost: Vec<f64> = rp.rows[1..]
+        .iter()
+        .map(|w| w.ellipticity_lost_fraction)
+        .collect();
+    println!("fraction of points that admit a band {lost:?}");
     assert!(ratio.iter().all(|x| x.is_finite()), "{ratio:?}");
     assert!(
         ratio[0] > 0.15,
@@ -284,7 +289,47 @@ fn quick_multiscale_dense_sand_response() {
             );
         }
     }
-    done(&["dem-sand", "dem-sand-probed"]);
+
+    // Branch switching (solver.branch_switch): at the first probe where half of the points
+    // admit a band, the critical mode of the measured stiffness is added once to the next
+    // increment's first trial. Up to that probe the run is the probed one bit for bit; the
+    // next increment is no longer homogeneous; the solution still converges.
+    // (the quick 150-disc RVEs: at most 28 % of the points admit a band at once, so the
+    // switch waits for a quarter)
+    let switched = set(
+        &probed,
+        "line_search",
+        "2\nbranch_switch = 0.3\nbranch_switch_fraction = 0.25",
+    );
+    let rs = run::run(&switched, &opts("dem-sand-switched")).unwrap();
+    assert_eq!(rs.summary["status"], "completed");
+    let k = rp
+        .rows
+        .iter()
+        .position(|w| w.ellipticity_lost_fraction >= 0.25)
+        .expect("a quarter of the quick RVEs lose ellipticity within 1 %");
+    assert_eq!(
+        rs.summary["branch_switch_axial_strain"].as_f64(),
+        Some(rp.rows[k].axial_strain)
+    );
+    let ratio = rs.summary["branch_switch_eigenvalue_ratio"]
+        .as_f64()
+        .unwrap();
+    assert!(ratio.is_finite(), "{ratio}");
+    for (a, b) in rp.rows[..=k].iter().zip(&rs.rows) {
+        assert_eq!(a.deviatoric_stress, b.deviatoric_stress);
+        assert_eq!(a.cov_deq, b.cov_deq);
+    }
+    let (after_p, after_s) = (rp.rows[k + 1].cov_deq, rs.rows[k + 1].cov_deq);
+    println!("CoV of the increment after the switch: {after_s:.3e} (without: {after_p:.3e})");
+    assert_ne!(
+        rp.rows[k + 1].deviatoric_stress,
+        rs.rows[k + 1].deviatoric_stress,
+        "the mode did not enter the solution"
+    );
+    assert_ne!(after_p, after_s);
+    assert!(rs.state.perturbation.is_none(), "the mode is used once");
+    done(&["dem-sand", "dem-sand-probed", "dem-sand-switched"]);
 }
 
 /// Below the DEM noise floor the residual stagnates: the stagnation test stops the iteration

@@ -525,3 +525,118 @@ fn presets_parse_and_fast_seeded_is_fast_with_seeded_points() {
     assert_eq!(a, b);
     assert_eq!(format!("{:?}", fast.solver), format!("{:?}", seeded.solver));
 }
+
+fn isotropic_tangent(lambda: f64, mu: f64) -> [f64; 9] {
+    let c = lambda + 2.0 * mu;
+    [c, lambda, 0.0, lambda, c, 0.0, 0.0, 0.0, mu]
+}
+
+fn elastic_fem(nx: usize, ny: usize) -> solver::Fem {
+    let text = set(
+        &set(&preset("elastic"), "nx", &nx.to_string()),
+        "ny",
+        &ny.to_string(),
+    );
+    solver::Fem::new(&scene::Scene::from_toml(&text).unwrap()).unwrap()
+}
+
+/// The critical mode of branch switching: for an elastic stiffness it is the least eigenpair
+/// of K (Rayleigh quotient = eigenvalue, positive), zero on the constrained dofs, largest
+/// component +1, with a partner of the other mirror class; eigenvalues scale with the
+/// tangent; a material without shear stiffness is not positive definite; bad input is an error.
+#[test]
+fn critical_mode_of_the_assembled_stiffness() {
+    let f = elastic_fem(4, 6);
+    let t = vec![isotropic_tangent(5e7, 4e7); f.n_gps()];
+    let m = bifurcation::critical_mode(&f, &t).unwrap();
+    assert!(m.eigenvalue > 0.0, "{}", m.eigenvalue);
+    for &c in &f.fixed {
+        assert_eq!(m.mode[c], 0.0);
+    }
+    let big = m.mode.iter().cloned().fold(f64::MIN, f64::max);
+    assert!((big - 1.0).abs() < 1e-12, "{big}");
+    let rayleigh = |v: &[f64]| {
+        let kv = f.stiffness(&t).mul(v);
+        v.iter().zip(&kv).map(|(a, b)| a * b).sum::<f64>() / v.iter().map(|a| a * a).sum::<f64>()
+    };
+    assert!((rayleigh(&m.mode) - m.eigenvalue).abs() < 1e-8 * m.eigenvalue);
+    // a symmetric material on a symmetric mesh: modes are mirror-symmetric or antisymmetric
+    let p = bifurcation::mirror_parity(&f.mesh, &m.mode);
+    assert!((p.abs() - 1.0).abs() < 1e-8, "parity {p}");
+    let (partner, lp) = m.partner.clone().expect("a mode of the other class");
+    let pp = bifurcation::mirror_parity(&f.mesh, &partner);
+    assert!((pp + p).abs() < 1e-8, "parities {p} and {pp}");
+    assert!(lp >= m.eigenvalue && (rayleigh(&partner) - lp).abs() < 1e-8 * lp);
+    // the single-band combination breaks the mirror symmetry
+    let single = m.asymmetric();
+    assert!(bifurcation::mirror_parity(&f.mesh, &single).abs() < 0.9);
+    // scaling
+    let t2 = vec![isotropic_tangent(1e8, 8e7); f.n_gps()];
+    let m2 = bifurcation::critical_mode(&f, &t2).unwrap();
+    assert!((m2.eigenvalue / m.eigenvalue - 2.0).abs() < 1e-9);
+    // no shear stiffness and a negative Lamé constant: not positive definite
+    let soft = vec![isotropic_tangent(-1e6, 0.0); f.n_gps()];
+    assert!(bifurcation::critical_mode(&f, &soft).unwrap().eigenvalue < 0.0);
+    // bad input
+    assert!(bifurcation::critical_mode(&f, &t[..3]).is_err());
+    let mut bad = t.clone();
+    bad[5][4] = f64::NAN;
+    assert!(bifurcation::critical_mode(&f, &bad).is_err());
+}
+
+/// `solver.branch_switch` is validated: finite, non-negative, and only with the probe.
+#[test]
+fn branch_switch_needs_the_ellipticity_probe() {
+    let text = set(&preset("quick"), "line_search", "2\nbranch_switch = 0.3");
+    let e = scene::Scene::from_toml(&text).unwrap_err();
+    assert!(e.contains("ellipticity_every"), "{e}");
+    let ok = set(&text, "ellipticity_every", "2");
+    assert!(scene::Scene::from_toml(&ok).is_ok());
+    let neg = set(&ok, "branch_switch", "-1");
+    assert!(scene::Scene::from_toml(&neg)
+        .unwrap_err()
+        .contains("branch_switch"));
+    let mode = set(&ok, "branch_switch", "0.3\nbranch_mode = \"sideways\"");
+    assert!(scene::Scene::from_toml(&mode).is_err());
+}
+
+/// A branch-switching kick cannot change a unique solution: with a linear elastic law, the
+/// increment started from the critical mode converges to the same displacements as without it
+/// (to the iteration tolerance), and the kick is used once.
+#[test]
+fn branch_switch_kick_vanishes_when_the_solution_is_unique() {
+    let text = preset("elastic");
+    let sc = scene::Scene::from_toml(&text).unwrap();
+    let fem = solver::Fem::new(&sc).unwrap();
+    let n = fem.n_gps();
+    let solve = |kick: Option<f64>| {
+        let b = Box::new(backend::BuiltinElastic::new(n, 1e8, 0.3, [-3e5, -3e5, 0.0]));
+        let mut s = solver::Solver::new(&fem, &sc, b).unwrap();
+        if let Some(a) = kick {
+            let m = bifurcation::kernel_mode(&fem, &s.state.tangent, 0.0, 30).unwrap();
+            assert!(
+                m.residual < 1e-8,
+                "inverse iteration residual {}",
+                m.residual
+            );
+            s.state.perturbation = Some(m.mode.iter().map(|x| a * x).collect());
+        }
+        let r = s.step(sc.loading.increment).unwrap();
+        assert!(s.state.perturbation.is_none());
+        (s.state.u.clone(), r.iterations)
+    };
+    let (u0, it0) = solve(None);
+    let (u1, it1) = solve(Some(1e-4));
+    assert_eq!(it0, 1);
+    // the first iteration carries the kick, the second (exact for a linear law) removes it
+    assert_eq!(it1, 2);
+    let scale = u0.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+    for d in 0..u0.len() {
+        assert!(
+            (u0[d] - u1[d]).abs() < 1e-8 * scale,
+            "dof {d}: {} vs {}",
+            u0[d],
+            u1[d]
+        );
+    }
+}

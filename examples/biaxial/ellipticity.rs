@@ -18,6 +18,8 @@ pub struct Ellipticity {
     pub ratio: Vec<f64>,
     /// Inclination of the critical band from the x axis (deg, 0–90) per point.
     pub inclination_deg: Vec<f64>,
+    /// The measured incremental stiffness per point (row-major 3×3, Pa, engineering shear).
+    pub measured: Vec<[f64; 9]>,
 }
 
 impl Ellipticity {
@@ -100,5 +102,6 @@ pub fn probe(
     Ok(Ellipticity {
         ratio,
         inclination_deg,
+        measured: d,
     })
 }

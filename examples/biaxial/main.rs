@@ -12,6 +12,7 @@
 
 mod analysis;
 mod backend;
+mod bifurcation;
 mod checkpoint;
 mod ellipticity;
 mod ffi;

@@ -2,11 +2,12 @@
 
 use crate::analysis::{self, Tracker};
 use crate::backend::MaterialBackend;
+use crate::bifurcation;
 use crate::checkpoint::{self, Checkpoint};
 use crate::ellipticity::{self, Ellipticity};
 use crate::figures;
 use crate::output::{self, deviatoric_strain, CellFields, Row};
-use crate::scene::Scene;
+use crate::scene::{BranchMode, Scene};
 use crate::solver::{Fem, HostState, IncrementResult, Solver};
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -215,7 +216,82 @@ impl Ctx<'_> {
                 &[],
             )?;
         }
+        let b = self.scene.solver.branch_switch;
+        if b > 0.0
+            && solver.state.branch_switch_at.is_none()
+            && row.ellipticity_lost_fraction >= self.scene.solver.branch_switch_fraction
+        {
+            self.switch_branch(solver, &e, b)?;
+        }
         Ok(Some(e))
+    }
+
+    /// Branch switching (`solver.branch_switch`): the critical mode of the measured stiffness,
+    /// scaled to `b` × the nominal platen displacement, becomes the next increment's first trial.
+    fn switch_branch(&self, solver: &mut Solver, e: &Ellipticity, b: f64) -> Result<(), String> {
+        let (mode, ratio, note) = match self.scene.solver.branch_mode {
+            BranchMode::Kernel => {
+                let re = bifurcation::spectrum_real_parts(self.fem, &e.measured)?;
+                let re0 = bifurcation::spectrum_real_parts(self.fem, &solver.state.tangent)?;
+                let negative = re.iter().filter(|x| **x < 0.0).count();
+                // the most negative eigenvalue if any (the fastest-growing mode), else the least
+                let shift = if negative > 0 {
+                    re[0] * (1.0 + 1e-7)
+                } else {
+                    0.0
+                };
+                let m = bifurcation::kernel_mode(self.fem, &e.measured, shift, 30)?;
+                let note = format!(
+                    "{negative} eigenvalues with negative real part, least real part / Eq. 9 least = {:.3e}, inverse-iteration residual {:.2e}",
+                    re[0] / re0[0],
+                    m.residual
+                );
+                (m.mode, m.eigenvalue / re0[0], note)
+            }
+            BranchMode::Hill => {
+                let m = bifurcation::critical_mode(self.fem, &e.measured)?;
+                let r = bifurcation::critical_mode(self.fem, &solver.state.tangent)?;
+                let partner = m.partner.as_ref().map_or(f64::NAN, |p| p.1 / r.eigenvalue);
+                let note = format!("other mirror class {partner:.3e}");
+                (m.asymmetric(), m.eigenvalue / r.eigenvalue, note)
+            }
+        };
+        let amplitude = b * self.scene.loading.increment * self.fem.mesh.height;
+        let strain = solver.state.axial_strain;
+        eprintln!(
+            "branch switching at axial strain {:.3}%: critical eigenvalue of the measured stiffness / Eq. 9 = {ratio:.3e} ({note}), mode amplitude {amplitude:.3e} m",
+            100.0 * strain
+        );
+        if self.scene.output.pictures {
+            // the mode's deviatoric strain on the mode's shape (largest displacement 4 % of the width)
+            let shown: Vec<f64> = mode
+                .iter()
+                .map(|x| 0.04 * self.fem.mesh.width * x)
+                .collect();
+            let eq: Vec<f64> = self
+                .fem
+                .gp_strains(&mode)
+                .iter()
+                .map(deviatoric_strain)
+                .collect();
+            figures::contour(
+                &self.out.join("branch_mode.png"),
+                self.fem,
+                &shown,
+                &eq,
+                &format!(
+                    "critical mode, ea = {:.2}%, lambda ratio {ratio:.2e}",
+                    100.0 * strain
+                ),
+                "mode eps_q",
+                &[],
+            )?;
+        }
+        let s = &mut solver.state;
+        s.perturbation = Some(mode.iter().map(|x| amplitude * x).collect());
+        s.branch_switch_at = Some(strain);
+        s.branch_switch_eigen_ratio = Some(ratio);
+        Ok(())
     }
 
     fn contours(&self, s: &Solver, tag: &str, marks: &[figures::Mark]) -> Result<(), String> {
@@ -540,6 +616,8 @@ pub fn run_with(
         "ellipticity_loss_axial_strain": ellipticity_onset.map(|r| r.axial_strain),
         "ellipticity_band_inclination_deg": ellipticity_onset.map(|r| r.ellipticity_band_inclination_deg),
         "ellipticity_probe_s": probe_s,
+        "branch_switch_axial_strain": solver.state.branch_switch_at,
+        "branch_switch_eigenvalue_ratio": solver.state.branch_switch_eigen_ratio,
     });
     output::write_atomic(
         &out.join("summary.json"),

@@ -84,6 +84,19 @@ pub enum Method {
     Broyden,
 }
 
+/// Which critical mode branch switching adds (examples/biaxial/bifurcation.rs).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BranchMode {
+    /// The eigenvector of the measured stiffness `K` with the least |eigenvalue| (inverse
+    /// iteration): the bifurcation mode of `det K = 0`.
+    #[default]
+    Kernel,
+    /// The least mode of the symmetric part of `K` plus the least one of the other mirror
+    /// class (least second-order work, Hill; one inclined band rather than an X).
+    Hill,
+}
+
 /// Newton–Raphson settings.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -125,6 +138,24 @@ pub struct SolverScene {
     /// Testing aid: the first `force_cutbacks` increment attempts are declared non-converged.
     #[serde(default)]
     pub force_cutbacks: usize,
+    /// Branch switching at the loss of ellipticity (examples/biaxial/bifurcation.rs): at the
+    /// first ellipticity probe where half of the points admit a band, the critical mode of the
+    /// measured stiffness is added to the next increment's first trial, scaled so that its
+    /// largest nodal displacement is `branch_switch` × the nominal platen displacement of one
+    /// increment (`loading.increment · mesh.height`). 0 (default) = off; needs
+    /// `output.ellipticity_every > 0`.
+    #[serde(default)]
+    pub branch_switch: f64,
+    /// "kernel" (default) or "hill".
+    #[serde(default)]
+    pub branch_mode: BranchMode,
+    /// The fraction of the Gauss points whose measured response must admit a band for the
+    /// switch (default 0.5).
+    #[serde(default = "default_branch_fraction")]
+    pub branch_switch_fraction: f64,
+}
+fn default_branch_fraction() -> f64 {
+    0.5
 }
 fn default_tol() -> f64 {
     1e-4
@@ -312,6 +343,24 @@ impl Scene {
                     "solver.tangent must be elastic, consistent or secant, got '{t}'"
                 ));
             }
+        }
+        let b = s.branch_switch;
+        if !(b.is_finite() && b >= 0.0) {
+            return Err(format!(
+                "solver.branch_switch = {b} must be finite and >= 0"
+            ));
+        }
+        let fr = s.branch_switch_fraction;
+        if !(fr > 0.0 && fr <= 1.0) {
+            return Err(format!(
+                "solver.branch_switch_fraction = {fr} must be in (0, 1]"
+            ));
+        }
+        if b > 0.0 && self.output.ellipticity_every == 0 {
+            return Err(
+                "solver.branch_switch needs output.ellipticity_every > 0 (the mode comes from the ellipticity probe)"
+                    .into(),
+            );
         }
         if self.output.save_every == 0 {
             return Err("output.save_every must be >= 1".into());

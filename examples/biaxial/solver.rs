@@ -263,6 +263,14 @@ pub struct HostState {
     pub dem_steps: f64,
     pub accepted_unconverged: usize,
     pub forced_left: usize,
+    /// Branch switching: nodal displacement (m) added to the first trial of the next
+    /// increment, dropped once an increment converges.
+    pub perturbation: Option<Vec<f64>>,
+    /// Axial strain at which the branch-switching mode was computed (None: not yet).
+    pub branch_switch_at: Option<f64>,
+    /// Least eigenvalue of the symmetric measured stiffness over that of the committed one at
+    /// that moment (≤ 0: Hill's loss of stability).
+    pub branch_switch_eigen_ratio: Option<f64>,
 }
 
 /// Result of one converged increment.
@@ -357,6 +365,9 @@ impl<'a> Solver<'a> {
             newton_iterations: 0,
             cutbacks: 0,
             rve_updates: n as u64,
+            perturbation: None,
+            branch_switch_at: None,
+            branch_switch_eigen_ratio: None,
             dem_steps: 0.0,
             accepted_unconverged: 0,
             forced_left: scene.solver.force_cutbacks,
@@ -444,7 +455,11 @@ impl<'a> Solver<'a> {
         for &d in &fem.top_y {
             target[d] = -d_axial * fem.mesh.height;
         }
-        let mut du = vec![0.0; nd];
+        // branch switching: start from the critical mode (zero on the constrained dofs)
+        let mut du = match &self.state.perturbation {
+            Some(p) => p.clone(),
+            None => vec![0.0; nd],
+        };
         let (mut r, _, mut prev) = self.residual(&self.state.stress);
         let mut tangent = self.state.tangent.clone();
         let mut residuals = Vec::new();
@@ -666,6 +681,7 @@ impl<'a> Solver<'a> {
         s.stress = ev.stress;
         s.tangent = ev.tangent;
         s.axial_strain += res.d_axial;
+        s.perturbation = None;
         Ok(())
     }
 

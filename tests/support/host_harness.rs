@@ -6,6 +6,8 @@
 mod analysis;
 #[path = "../../examples/biaxial/backend.rs"]
 mod backend;
+#[path = "../../examples/biaxial/bifurcation.rs"]
+mod bifurcation;
 #[path = "../../examples/biaxial/checkpoint.rs"]
 mod checkpoint;
 #[path = "../../examples/biaxial/ellipticity.rs"]
