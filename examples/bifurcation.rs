@@ -11,6 +11,14 @@
 //! a homogeneous, continued-loading state once `min_θ det A(θ) ≤ 0` (Rice 1976). The same is done
 //! for the Eq. 9 estimate, the tangent the paper's (and the host's default) Newton iteration uses.
 //!
+//! At the first state that admits a band, the RVE is also asked about the band mode itself: the
+//! increment `Δε + η B g` (the drained increment plus a jump `η g` across a band of the critical
+//! normal, `g` the null vector of the measured `A(n)`) for finite `η` of either sign, and the
+//! traction change `Bᵀ(σ(Δε + η B g) − σ(Δε))` is compared with the linear prediction `η A g ≈ 0`
+//! (reported per `η` as `|Δt| / (|η| · |A_eq9 g|)` and as the work `η g·Δt`, negative when the
+//! band mode releases energy). A linear comparison solid would offer no resistance; an
+//! incrementally non-linear RVE resists a finite band mode with a stiffer branch.
+//!
 //! Prints and writes `bifurcation.csv` (per checked state: axial strain, q/p, εv, min det A
 //! normalized by its value at the first state, the critical band inclination from the horizontal,
 //! the same for Eq. 9, and `D`) and `bifurcation.png` per seed, and `summary.json` with the first
@@ -28,7 +36,7 @@ mod plot;
 
 use grainmat::material::probe::{central_difference_tangent, drained_step};
 use grainmat::material::{model_from_text, TangentKind};
-use grainmat::rve::critical_band;
+use grainmat::rve::{acoustic_tensor, band_mode, critical_band};
 use std::path::PathBuf;
 
 #[path = "support/args.rs"]
@@ -63,7 +71,67 @@ struct Row {
     d: Mat3,
 }
 
-fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -> Vec<Row> {
+/// The RVE's response to the critical band mode at the first loss of ellipticity.
+struct BandProbe {
+    axial: f64,
+    normal_deg: f64,
+    /// `(η / step, |Δt| / (|η| · |A_eq9 g|), η g·Δt (Pa))` per probe.
+    points: Vec<(f64, f64, f64)>,
+    /// `|A_measured g| / |A_eq9 g|`: the linear prediction of the same ratio.
+    linear: f64,
+    /// `g·A_measured g / |A_eq9 g|`: the sign of the linear prediction of the work (`< 0`:
+    /// the linear comparison solid releases energy along the mode).
+    linear_work_sign: f64,
+}
+
+fn band_probe(
+    p: &mut dyn grainmat::material::MaterialPoint,
+    de: &[f64; 3],
+    d: &Mat3,
+    d9: &Mat3,
+    axial: f64,
+    step: f64,
+) -> BandProbe {
+    let m = band_mode(d, 0.25);
+    let ([nx, ny], g, b) = (m.normal, m.jump, m.strain);
+    let traction = |s: &[f64; 3]| [s[0] * nx + s[2] * ny, s[2] * nx + s[1] * ny];
+    let a9 = acoustic_tensor(d9, nx, ny);
+    let ag9 = [
+        a9[0][0] * g[0] + a9[0][1] * g[1],
+        a9[1][0] * g[0] + a9[1][1] * g[1],
+    ];
+    let ref9 = ag9[0].hypot(ag9[1]);
+    let ag = m.traction;
+    let s0 = p.update(de).expect("update").stress;
+    let mut points = Vec::new();
+    for f in [-2.0, -1.0, -0.5, -0.25, -0.1, 0.1, 0.25, 0.5, 1.0, 2.0] {
+        let eta = f * step;
+        let trial = [de[0] + eta * b[0], de[1] + eta * b[1], de[2] + eta * b[2]];
+        let s = p.update(&trial).expect("update").stress;
+        let t = traction(&[s[0] - s0[0], s[1] - s0[1], s[2] - s0[2]]);
+        points.push((
+            f,
+            t[0].hypot(t[1]) / (eta.abs() * ref9),
+            eta * (g[0] * t[0] + g[1] * t[1]),
+        ));
+    }
+    BandProbe {
+        axial,
+        normal_deg: m.band.normal_deg,
+        points,
+        linear: ag[0].hypot(ag[1]) / ref9,
+        linear_work_sign: (g[0] * ag[0] + g[1] * ag[1]) / ref9,
+    }
+}
+
+fn run_seed(
+    n: usize,
+    seed: u64,
+    strain: f64,
+    step: f64,
+    every: usize,
+    h: f64,
+) -> (Vec<Row>, Option<BandProbe>) {
     let scene = format!(
         "[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {n}\n[law.rve.packing]\nseed = {seed}\nstate = \"dense\"\n"
     );
@@ -73,7 +141,8 @@ fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -
     let p0 = -0.5 * (s0[0] + s0[1]);
     let mut de = [0.3 * step, -step, 0.0];
     let mut strain_tot = [0.0; 3];
-    let mut rows = Vec::new();
+    let mut rows: Vec<Row> = Vec::new();
+    let mut probe: Option<BandProbe> = None;
     let mut k = 0usize;
     loop {
         if k % every == 0 {
@@ -86,6 +155,9 @@ fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -
                 .tangent;
             let (det, incl) = critical(&d);
             let (det_eq9, incl_eq9) = critical(&d9);
+            if det <= 0.0 && probe.is_none() {
+                probe = Some(band_probe(p.as_mut(), &de, &d, &d9, -strain_tot[1], step));
+            }
             rows.push(Row {
                 axial: -strain_tot[1],
                 q_over_p: q / pp,
@@ -108,7 +180,7 @@ fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -
         }
         k += 1;
     }
-    rows
+    (rows, probe)
 }
 
 fn main() {
@@ -126,7 +198,7 @@ fn main() {
         .collect();
     std::fs::create_dir_all(&out).unwrap();
 
-    let results: Vec<(u64, Vec<Row>)> = {
+    let results: Vec<(u64, (Vec<Row>, Option<BandProbe>))> = {
         use rayon::prelude::*;
         seeds
             .par_iter()
@@ -138,7 +210,7 @@ fn main() {
         "seed,axial_strain,q_over_p,eps_v,min_det_norm,band_inclination_deg,min_det_eq9_norm,band_inclination_eq9_deg,d11,d12,d13,d21,d22,d23,d31,d32,d33\n",
     );
     let mut charts = Vec::new();
-    for (seed, rows) in &results {
+    for (seed, (rows, probe)) in &results {
         let det0 = rows[0].det;
         let det9 = rows[0].det_eq9;
         for r in rows {
@@ -166,6 +238,29 @@ fn main() {
             )),
             if eq9_lost { "lost" } else { "elliptic throughout" }
         );
+        let band = probe.as_ref().map(|b| {
+            eprintln!(
+                "seed {seed}: band mode at {:.3} % (normal {:.1}°): linear prediction |A g|/|A9 g| = {:.3} (g.A g/|A9 g| = {:+.3}); measured |dt|/(|eta| |A9 g|) for eta/step = {}",
+                100.0 * b.axial,
+                b.normal_deg,
+                b.linear,
+                b.linear_work_sign,
+                b.points
+                    .iter()
+                    .map(|(f, r, w)| format!("{f}: {r:.3} (work {w:.2e} Pa)"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            serde_json::json!({
+                "axial_strain": b.axial,
+                "normal_deg": b.normal_deg,
+                "linear_ratio": b.linear,
+                "linear_work_sign": b.linear_work_sign,
+                "eta_over_step": b.points.iter().map(|p| p.0).collect::<Vec<_>>(),
+                "measured_ratio": b.points.iter().map(|p| p.1).collect::<Vec<_>>(),
+                "work_pa": b.points.iter().map(|p| p.2).collect::<Vec<_>>(),
+            })
+        });
         summary.insert(
             format!("seed_{seed}"),
             serde_json::json!({
@@ -174,6 +269,7 @@ fn main() {
                 "first_loss_of_ellipticity_axial_strain": first.map(|r| r.axial),
                 "band_inclination_deg_at_loss": first.map(|r| r.incl),
                 "eq9_loses_ellipticity": eq9_lost,
+                "band_mode_probe": band,
             }),
         );
         charts.push((

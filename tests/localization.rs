@@ -5,7 +5,7 @@
 
 use grainmat::material::probe::{central_difference_tangent, drained_step};
 use grainmat::material::{model_from_text, TangentKind};
-use grainmat::rve::critical_band;
+use grainmat::rve::{band_mode, critical_band};
 
 #[test]
 fn dense_rve_loses_ellipticity_before_its_peak_and_eq9_does_not() {
@@ -30,6 +30,23 @@ fn dense_rve_loses_ellipticity_before_its_peak_and_eq9_does_not() {
         assert!(c9.min_det > 0.0, "Eq. 9 lost ellipticity at {axial}");
         if lost_at.is_none() && c.min_det <= 0.0 {
             lost_at = Some((axial, c.inclination_deg));
+            // The band mode at finite amplitude: the linearized response releases energy along
+            // it (g·A g < 0), the RVE itself resists small band modes of either sign (positive
+            // second-order work η g·Δt): its response is incrementally non-linear.
+            let m = band_mode(&d, 0.25);
+            let lin = m.jump[0] * m.traction[0] + m.jump[1] * m.traction[1];
+            assert!(lin < 0.0, "linearized work along the band mode {lin}");
+            let s_ref = p.update(&de).unwrap().stress;
+            for f in [-1.0, -0.25, 0.25] {
+                let eta = f * step;
+                let t: Vec<f64> = (0..3).map(|i| de[i] + eta * m.strain[i]).collect();
+                let s = p.update(&[t[0], t[1], t[2]]).unwrap().stress;
+                let ds = [s[0] - s_ref[0], s[1] - s_ref[1], s[2] - s_ref[2]];
+                let (n, g) = (m.normal, m.jump);
+                let tr = [ds[0] * n[0] + ds[2] * n[1], ds[2] * n[0] + ds[1] * n[1]];
+                let work = eta * (g[0] * tr[0] + g[1] * tr[1]);
+                assert!(work > 0.0, "band mode {f} steps: work {work} Pa");
+            }
         }
         let r = drained_step(p.as_mut(), &mut de, -p0, 4).unwrap();
         p.commit();

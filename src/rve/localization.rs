@@ -65,6 +65,61 @@ pub fn critical_band(d: &Voigt33, step_deg: f64) -> CriticalBand {
     best
 }
 
+/// The band mode of the critical normal: the jump direction `g` (unit) that the acoustic tensor
+/// maps to the smallest traction `|A g|` (its null vector once `det A = 0`), and the strain a
+/// unit jump per unit band width imposes, `B g = [g_x n_x, g_y n_y, g_x n_y + g_y n_x]` (Voigt,
+/// engineering shear).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BandMode {
+    /// The critical band of `D` (see [`critical_band`]).
+    pub band: CriticalBand,
+    /// Unit band normal `n`.
+    pub normal: [f64; 2],
+    /// Unit jump direction `g`.
+    pub jump: [f64; 2],
+    /// `B g` (Voigt xx, yy, xy; engineering shear).
+    pub strain: [f64; 3],
+    /// `A(n) g` (Pa): the traction the linearized response opposes to the unit mode.
+    pub traction: [f64; 2],
+}
+
+/// The band mode of `D` at its critical normal (normals scanned every `step_deg`).
+pub fn band_mode(d: &Voigt33, step_deg: f64) -> BandMode {
+    let band = critical_band(d, step_deg);
+    let (ny, nx) = band.normal_deg.to_radians().sin_cos();
+    let a = acoustic_tensor(d, nx, ny);
+    let jump = least_singular_vector(&a);
+    let traction = [
+        a[0][0] * jump[0] + a[0][1] * jump[1],
+        a[1][0] * jump[0] + a[1][1] * jump[1],
+    ];
+    BandMode {
+        band,
+        normal: [nx, ny],
+        jump,
+        strain: [jump[0] * nx, jump[1] * ny, jump[0] * ny + jump[1] * nx],
+        traction,
+    }
+}
+
+/// Unit right singular vector of the least singular value of `a` (the least eigenvector of
+/// `aᵀa`).
+fn least_singular_vector(a: &[[f64; 2]; 2]) -> [f64; 2] {
+    let p = a[0][0] * a[0][0] + a[1][0] * a[1][0];
+    let q = a[0][1] * a[0][1] + a[1][1] * a[1][1];
+    let r = a[0][0] * a[0][1] + a[1][0] * a[1][1];
+    let lmin = 0.5 * (p + q) - (0.25 * (p - q) * (p - q) + r * r).sqrt();
+    let (gx, gy) = if r != 0.0 {
+        (r, lmin - p)
+    } else if p <= q {
+        (1.0, 0.0)
+    } else {
+        (0.0, 1.0)
+    };
+    let l = gx.hypot(gy);
+    [gx / l, gy / l]
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -128,6 +183,17 @@ mod tests {
             let incl = if incl > 90.0 { 180.0 - incl } else { incl };
             assert!((c.inclination_deg - incl).abs() < 0.3, "{c:?}");
         }
+        // Its band mode: a jump along the band (a pure shear of the material frame), which
+        // the linearized response opposes with the negative shear stiffness: A g = g · g_shear.
+        let m = band_mode(&rotate(&d_loc, 0.4), 0.25);
+        let along = [-m.normal[1], m.normal[0]];
+        let dot = m.jump[0] * along[0] + m.jump[1] * along[1];
+        assert!((dot.abs() - 1.0).abs() < 1e-4, "{m:?}");
+        let work = m.jump[0] * m.traction[0] + m.jump[1] * m.traction[1];
+        assert!((work - g).abs() < 1e-3 * g.abs(), "{work} vs {g}");
+        // B g is the strain of the jump: sym(g ⊗ n) with engineering shear.
+        let (n, j) = (m.normal, m.jump);
+        assert!((m.strain[2] - (j[0] * n[1] + j[1] * n[0])).abs() < 1e-15);
         // The same material with a positive shear stiffness is elliptic.
         let stiff = [[a, l, 0.0], [l, b, 0.0], [0.0, 0.0, -g]];
         assert!(critical_band(&rotate(&stiff, 0.4), 0.25).min_det > 0.0);

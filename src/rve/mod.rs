@@ -10,6 +10,6 @@ pub mod scene;
 
 pub use driver::{strain_update, Control, Servo, UpdateOutcome};
 pub use homogenize::{elastic_tangent, homogenize, Homogenized};
-pub use localization::{acoustic_tensor, critical_band, CriticalBand};
+pub use localization::{acoustic_tensor, band_mode, critical_band, BandMode, CriticalBand};
 pub use packing::{generate, PackingReport};
 pub use scene::{PackingSpec, PackingState, ParticleSpec, RveScene, UpdateSpec};
