@@ -124,14 +124,10 @@ fn band_probe(
     }
 }
 
-fn run_seed(
-    n: usize,
-    seed: u64,
-    strain: f64,
-    step: f64,
-    every: usize,
-    h: f64,
-) -> (Vec<Row>, Option<BandProbe>) {
+/// The checked states of one seed and its band-mode probe (if it lost ellipticity).
+type SeedResult = (Vec<Row>, Option<BandProbe>);
+
+fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -> SeedResult {
     let scene = format!(
         "[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {n}\n[law.rve.packing]\nseed = {seed}\nstate = \"dense\"\n"
     );
@@ -198,7 +194,7 @@ fn main() {
         .collect();
     std::fs::create_dir_all(&out).unwrap();
 
-    let results: Vec<(u64, (Vec<Row>, Option<BandProbe>))> = {
+    let results: Vec<(u64, SeedResult)> = {
         use rayon::prelude::*;
         seeds
             .par_iter()
