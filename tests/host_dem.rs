@@ -165,6 +165,38 @@ fn quick_multiscale_physics_and_resume() {
     ] {
         assert!(o.out.join(f).exists(), "{f} missing");
     }
+    // the band history: one row per increment; at the end the final band's cells carry more
+    // deviatoric strain than the rest and the two Fa means bracket the sample's mean
+    let hist = std::fs::read_to_string(o.out.join("fa_history.csv")).unwrap();
+    let last: Vec<f64> = hist
+        .lines()
+        .last()
+        .unwrap()
+        .split(',')
+        .map(|x| x.parse().unwrap())
+        .collect();
+    assert_eq!(hist.lines().count(), 1 + r.state.increments, "{hist}");
+    assert_eq!(last[0], r.state.axial_strain);
+    assert!(
+        last[3] > last[4],
+        "band eps_q {} vs rest {}",
+        last[3],
+        last[4]
+    );
+    let k = r
+        .state_names
+        .iter()
+        .position(|n| n.eq_ignore_ascii_case("fa"))
+        .expect("the DEM law reports Fa");
+    let mean = r.states.iter().map(|v| v[k]).sum::<f64>() / r.states.len() as f64;
+    assert!(
+        last[1].min(last[2]) <= mean + 1e-12 && mean <= last[1].max(last[2]) + 1e-12,
+        "Fa inside {} / outside {} vs mean {mean}",
+        last[1],
+        last[2]
+    );
+    assert!(o.out.join("fa_history.png").exists());
+    assert!(r.summary["fa_band_history"]["at_axial_strain"].is_number());
     let vtu = std::fs::read_to_string(o.out.join("biaxial_00004.vtu")).unwrap();
     for field in [
         "displacement",

@@ -29,6 +29,68 @@ pub struct Tracker {
     /// its peak; compare `fa_inside_band` at the end).
     #[serde(default)]
     pub fa_at_onset: Option<(f64, f64)>,
+    /// After every converged increment: the sample's axial strain, and per Gauss point `Fa` and
+    /// the total εq (for the history of the final band, see [`band_history`]).
+    #[serde(default)]
+    pub history: Vec<(f64, Vec<f64>, Vec<f64>)>,
+}
+
+/// One row of the band history: means over the Gauss points of the final band's cells and over
+/// the others.
+#[derive(Clone, Copy, Debug)]
+pub struct BandHistoryRow {
+    pub axial_strain: f64,
+    pub fa_inside: f64,
+    pub fa_outside: f64,
+    pub eps_q_inside: f64,
+    pub eps_q_outside: f64,
+}
+
+/// The cells of the high-strain zone for the band history: the fifth of the cells (at least
+/// one) with the largest cell mean of `f_gp` (εq accumulated since the onset, see
+/// [`Tracker::band_field`]).
+pub fn high_strain_cells(f_gp: &[f64]) -> Vec<bool> {
+    let ne = f_gp.len() / 4;
+    let cell: Vec<f64> = (0..ne)
+        .map(|e| (0..4).map(|g| f_gp[4 * e + g]).sum::<f64>())
+        .collect();
+    let mut order: Vec<usize> = (0..ne).collect();
+    order.sort_by(|&a, &b| cell[b].total_cmp(&cell[a]).then(a.cmp(&b)));
+    let mut cells = vec![false; ne];
+    for &e in order.iter().take((ne / 5).max(1)) {
+        cells[e] = true;
+    }
+    cells
+}
+
+/// The history of `Fa` and εq inside and outside the cells `cells` (four Gauss points each).
+/// Empty when either set is empty.
+pub fn band_history(tracker: &Tracker, cells: &[bool]) -> Vec<BandHistoryRow> {
+    let inside = cells.iter().filter(|c| **c).count();
+    if inside == 0 || inside == cells.len() {
+        return Vec::new();
+    }
+    let mean = |v: &[f64], want: bool| {
+        let (mut s, mut n) = (0.0, 0usize);
+        for (k, x) in v.iter().enumerate() {
+            if cells.get(k / 4).copied().unwrap_or(false) == want {
+                s += x;
+                n += 1;
+            }
+        }
+        s / n.max(1) as f64
+    };
+    tracker
+        .history
+        .iter()
+        .map(|(a, fa, eq)| BandHistoryRow {
+            axial_strain: *a,
+            fa_inside: mean(fa, true),
+            fa_outside: mean(fa, false),
+            eps_q_inside: mean(eq, true),
+            eps_q_outside: mean(eq, false),
+        })
+        .collect()
 }
 
 /// Coefficient of variation of the incremental εq over the Gauss points.

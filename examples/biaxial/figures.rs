@@ -67,6 +67,65 @@ pub fn load_curve(path: &Path, rows: &[Row], title: &str) -> Result<(), String> 
 }
 
 /// Gauss-point values extrapolated to the nodes (2×2 rule inverted) and averaged.
+/// `Fa` and εq inside and outside the final high-strain zone along the run
+/// (analysis::band_history).
+pub fn band_history(path: &Path, h: &[crate::analysis::BandHistoryRow]) -> Result<(), String> {
+    let mut c = Canvas::new(900, 700);
+    let pts = |f: &dyn Fn(&crate::analysis::BandHistoryRow) -> f64| -> Vec<(f64, f64)> {
+        h.iter().map(|r| (100.0 * r.axial_strain, f(r))).collect()
+    };
+    let (fi, fo) = (pts(&|r| r.fa_inside), pts(&|r| r.fa_outside));
+    let (ei, eo) = (
+        pts(&|r| 100.0 * r.eps_q_inside),
+        pts(&|r| 100.0 * r.eps_q_outside),
+    );
+    plot::chart(
+        &mut c,
+        0.0,
+        0.0,
+        900.0,
+        400.0,
+        "Fa in the final high-strain fifth of the cells / the rest",
+        "axial strain (%)",
+        "Fa",
+        &[
+            Series {
+                pts: &fi,
+                colour: RED,
+                label: "inside",
+            },
+            Series {
+                pts: &fo,
+                colour: BLUE,
+                label: "outside",
+            },
+        ],
+    );
+    plot::chart(
+        &mut c,
+        0.0,
+        400.0,
+        900.0,
+        300.0,
+        "",
+        "axial strain (%)",
+        "eps_q (%)",
+        &[
+            Series {
+                pts: &ei,
+                colour: RED,
+                label: "inside",
+            },
+            Series {
+                pts: &eo,
+                colour: BLUE,
+                label: "outside",
+            },
+        ],
+    );
+    c.save(path)
+}
+
 pub fn nodal_values(fem: &Fem, gp: &[f64]) -> Vec<f64> {
     let m = &fem.mesh;
     let mut s = vec![0.0; m.n_nodes()];

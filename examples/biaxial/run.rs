@@ -443,6 +443,12 @@ pub fn run_with(
             scene.analysis.localization_persist,
         );
         rows.push(row);
+        if let Some(k) = ctx.fa {
+            let st = solver.mat.states().map_err(|e| e.to_string())?;
+            let fa = st.iter().map(|v| v[k]).collect();
+            let eq = solver.state.strain.iter().map(deviatoric_strain).collect();
+            tracker.history.push((solver.state.axial_strain, fa, eq));
+        }
         pb.set_position((1000.0 * solver.state.axial_strain / target) as u64);
         pb.set_message(format!(
             "ea {:.3}% inc {} it {} (total {}) cut {} |r| {:.1e}",
@@ -527,6 +533,41 @@ pub fn run_with(
             (no > 0).then(|| so / no as f64),
         )
     });
+    // Fa and εq inside and outside the final high-strain zone along the whole run.
+    let zone = analysis::high_strain_cells(&band_field);
+    let history = analysis::band_history(&tracker, &zone);
+    let mut fa_history = serde_json::Value::Null;
+    if !history.is_empty() {
+        let mut csv = String::from(
+            "axial_strain,fa_inside_band,fa_outside_band,eps_q_inside_band,eps_q_outside_band\n",
+        );
+        for h in &history {
+            csv.push_str(&format!(
+                "{:e},{:e},{:e},{:e},{:e}\n",
+                h.axial_strain, h.fa_inside, h.fa_outside, h.eps_q_inside, h.eps_q_outside
+            ));
+        }
+        output::write_atomic(&out.join("fa_history.csv"), csv.as_bytes())
+            .map_err(|e| e.to_string())?;
+        let (excess, at) = history
+            .iter()
+            .map(|h| (h.fa_inside - h.fa_outside, h.axial_strain))
+            .max_by(|a, b| a.0.total_cmp(&b.0))
+            .unwrap_or((f64::NAN, f64::NAN));
+        let last_higher = history
+            .iter()
+            .rev()
+            .find(|h| h.fa_inside > h.fa_outside)
+            .map(|h| h.axial_strain);
+        fa_history = json!({
+            "max_inside_minus_outside": excess,
+            "at_axial_strain": at,
+            "last_axial_strain_inside_higher": last_higher,
+        });
+        if scene.output.pictures {
+            figures::band_history(&out.join("fa_history.png"), &history)?;
+        }
+    }
     let mut networks = serde_json::Value::Null;
     if scene.output.pictures {
         figures::load_curve(
@@ -576,7 +617,7 @@ pub fn run_with(
         (None, true) => "stopped".to_string(),
         (None, false) => "completed".to_string(),
     };
-    let summary = json!({
+    let mut summary = json!({
         "title": scene.title,
         "status": status,
         "library": library,
@@ -619,6 +660,7 @@ pub fn run_with(
         "branch_switch_axial_strain": solver.state.branch_switch_at,
         "branch_switch_eigenvalue_ratio": solver.state.branch_switch_eigen_ratio,
     });
+    summary["fa_band_history"] = fa_history;
     output::write_atomic(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&summary).unwrap().as_bytes(),
