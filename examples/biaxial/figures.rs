@@ -8,7 +8,6 @@ use std::path::Path;
 
 /// `q` and `εv` against the axial strain (two panels), strains in %.
 pub fn load_curve(path: &Path, rows: &[Row], title: &str) -> Result<(), String> {
-    let mut c = Canvas::new(900, 700);
     let q: Vec<(f64, f64)> = rows
         .iter()
         .map(|r| (100.0 * r.axial_strain, r.deviatoric_stress / 1e3))
@@ -26,51 +25,39 @@ pub fn load_curve(path: &Path, rows: &[Row], title: &str) -> Result<(), String> 
         .iter()
         .map(|r| (100.0 * r.axial_strain, 100.0 * r.volumetric_strain))
         .collect();
-    plot::chart(
-        &mut c,
-        0.0,
-        0.0,
-        900.0,
-        400.0,
-        title,
-        "axial strain (%)",
-        "q (kPa)",
-        &[
-            Series {
-                pts: &q,
+    two_panels(
+        path,
+        (
+            title,
+            "q (kPa)",
+            &[
+                Series {
+                    pts: &q,
+                    colour: BLUE,
+                    label: "platen (sa-sc)/2",
+                },
+                Series {
+                    pts: &qgp,
+                    colour: RED,
+                    label: "mean over GPs",
+                },
+            ],
+        ),
+        (
+            "",
+            "volumetric strain (%, compression +)",
+            &[Series {
+                pts: &ev,
                 colour: BLUE,
-                label: "platen (sa-sc)/2",
-            },
-            Series {
-                pts: &qgp,
-                colour: RED,
-                label: "mean over GPs",
-            },
-        ],
-    );
-    plot::chart(
-        &mut c,
-        0.0,
-        400.0,
-        900.0,
-        300.0,
-        "",
-        "axial strain (%)",
-        "volumetric strain (%, compression +)",
-        &[Series {
-            pts: &ev,
-            colour: BLUE,
-            label: "",
-        }],
-    );
-    c.save(path)
+                label: "",
+            }],
+        ),
+    )
 }
 
-/// Gauss-point values extrapolated to the nodes (2×2 rule inverted) and averaged.
 /// `Fa` and εq inside and outside the final high-strain zone along the run
 /// (analysis::band_history).
 pub fn band_history(path: &Path, h: &[crate::analysis::BandHistoryRow]) -> Result<(), String> {
-    let mut c = Canvas::new(900, 700);
     let pts = |f: &dyn Fn(&crate::analysis::BandHistoryRow) -> f64| -> Vec<(f64, f64)> {
         h.iter().map(|r| (100.0 * r.axial_strain, f(r))).collect()
     };
@@ -79,53 +66,56 @@ pub fn band_history(path: &Path, h: &[crate::analysis::BandHistoryRow]) -> Resul
         pts(&|r| 100.0 * r.eps_q_inside),
         pts(&|r| 100.0 * r.eps_q_outside),
     );
-    plot::chart(
-        &mut c,
-        0.0,
-        0.0,
-        900.0,
-        400.0,
-        "Fa in the final high-strain fifth of the cells / the rest",
-        "axial strain (%)",
-        "Fa",
-        &[
+    let pair = |a, b| {
+        [
             Series {
-                pts: &fi,
+                pts: a,
                 colour: RED,
                 label: "inside",
             },
             Series {
-                pts: &fo,
+                pts: b,
                 colour: BLUE,
                 label: "outside",
             },
-        ],
-    );
-    plot::chart(
-        &mut c,
-        0.0,
-        400.0,
-        900.0,
-        300.0,
-        "",
-        "axial strain (%)",
-        "eps_q (%)",
-        &[
-            Series {
-                pts: &ei,
-                colour: RED,
-                label: "inside",
-            },
-            Series {
-                pts: &eo,
-                colour: BLUE,
-                label: "outside",
-            },
-        ],
-    );
+        ]
+    };
+    two_panels(
+        path,
+        (
+            "Fa: final high-strain zone vs the rest",
+            "Fa",
+            &pair(&fi, &fo),
+        ),
+        ("", "eps_q (%)", &pair(&ei, &eo)),
+    )
+}
+
+/// Two charts against the axial strain (%) on one 900×700 picture: `(title, y label, series)`
+/// on top (400 px) and below (300 px).
+fn two_panels(
+    path: &Path,
+    top: (&str, &str, &[Series]),
+    bottom: (&str, &str, &[Series]),
+) -> Result<(), String> {
+    let mut c = Canvas::new(900, 700);
+    for (y0, h, (title, ylabel, series)) in [(0.0, 400.0, top), (400.0, 300.0, bottom)] {
+        plot::chart(
+            &mut c,
+            0.0,
+            y0,
+            900.0,
+            h,
+            title,
+            "axial strain (%)",
+            ylabel,
+            series,
+        );
+    }
     c.save(path)
 }
 
+/// Gauss-point values extrapolated to the nodes (2×2 rule inverted) and averaged.
 pub fn nodal_values(fem: &Fem, gp: &[f64]) -> Vec<f64> {
     let m = &fem.mesh;
     let mut s = vec![0.0; m.n_nodes()];
