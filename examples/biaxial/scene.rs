@@ -274,6 +274,7 @@ pub const PRESETS: &[(&str, &str)] = &[
     ("paper-2013", include_str!("presets/paper-2013.toml")),
     ("fast", include_str!("presets/fast.toml")),
     ("fast-seeded", include_str!("presets/fast-seeded.toml")),
+    ("fast-switch", include_str!("presets/fast-switch.toml")),
     (
         "fast-imperfect",
         include_str!("presets/fast-imperfect.toml"),
