@@ -74,10 +74,18 @@ pub struct Kinematics<'a> {
     pub mu: f64,
 }
 
-/// Pairs evaluated per block: the block's geometry is gathered into short arrays, the contact
-/// law runs over them as a plain loop (the compiler turns it into vector instructions), and
-/// the results are scattered in pair order.
-const BLOCK: usize = 128;
+/// Pairs per group: the contact law runs over a group as one short loop of straight-line
+/// vector code (one AVX-512 vector, two AVX2 vectors).
+const LANES: usize = 8;
+/// Groups held in the ring of gathered geometry (a power of two).
+const RING: usize = 8;
+/// How many groups ahead of the contact law the geometry is gathered. The law's vector loads
+/// then read stores that have long retired (no failed store forwarding), and the gather of
+/// later pairs (loads, integer work) overlaps the square root and division of the law.
+const AHEAD: usize = 4;
+// Group `g + AHEAD` is gathered while group `g - 1` (stored or scattered after the law of
+// group `g`) still needs its slot.
+const _: () = assert!(AHEAD + 1 < RING && RING.is_power_of_two());
 /// Distance floor (m) that keeps `1/d` finite for coincident centres.
 const D_MIN: f64 = 1e-300;
 
@@ -181,20 +189,13 @@ pub struct PairChunk<'a> {
     pub rsum: &'a [f64],
 }
 
-/// Gathered inputs and results of one block.
-struct Block {
+/// Gathered relative geometry and motion of one group of pairs.
+#[derive(Clone, Copy)]
+struct Group {
     /// `relative()` of each pair.
-    rel: [[f64; 4]; BLOCK],
-    wsum: [f64; BLOCK],
-    /// `[fx, fy, ft, fn]` of each pair.
-    f: [[f64; 4]; BLOCK],
-}
-
-/// Per-block copies of the per-pair inputs for a short (last) block.
-struct Tail {
-    kn: [f64; BLOCK],
-    rsum: [f64; BLOCK],
-    ft: [f64; BLOCK],
+    rel: [[f64; 4]; LANES],
+    /// `ω_i r_i + ω_j r_j` of each pair (m/s).
+    wsum: [f64; LANES],
 }
 
 /// Step constants of the contact law.
@@ -205,20 +206,21 @@ struct LawCoeffs {
     mu: f64,
 }
 
-/// The contact law over one block, lane by lane, branch-free: pairs that do not touch get zero
-/// force and history. Reads the block's geometry, `kn`, `rsum` and the history `ft` (updated in
-/// place), writes `b.f`.
+/// The contact law over one group, lane by lane, branch-free: pairs that do not touch get
+/// zero force and history. Reads the group's geometry, `kn`, `rsum` and the history `ft`
+/// (updated in place), returns `[fx, fy, ft, fn]` of each pair.
 #[inline(always)]
-fn law_block(
+fn law_group(
     c: LawCoeffs,
-    b: &mut Block,
-    kn: &[f64; BLOCK],
-    rsum: &[f64; BLOCK],
-    hist: &mut [f64; BLOCK],
-) {
+    g: &Group,
+    kn: &[f64; LANES],
+    rsum: &[f64; LANES],
+    hist: &mut [f64; LANES],
+) -> [[f64; 4]; LANES] {
     let [l00, l01, l10, l11] = c.l;
-    for l in 0..BLOCK {
-        let [dx, dy, dvx, dvy] = b.rel[l];
+    let mut f = [[0.0; 4]; LANES];
+    for l in 0..LANES {
+        let [dx, dy, dvx, dvy] = g.rel[l];
         let (kn, rsum) = (kn[l], rsum[l]);
         let touch = dx * dx + dy * dy < rsum * rsum;
         let (nx, ny, d) = normal(dx, dy);
@@ -226,7 +228,7 @@ fn law_block(
         // Relative velocity of the contact points, tangential component.
         let rvx = dvx + l00 * dx + l01 * dy;
         let rvy = dvy + l10 * dx + l11 * dy;
-        let vt = -rvx * ny + rvy * nx - b.wsum[l];
+        let vt = -rvx * ny + rvy * nx - g.wsum[l];
         let trial = hist[l] + c.kt_dt * kn * vt;
         let cap = c.mu * fnrm;
         let t = if trial < -cap { -cap } else { trial };
@@ -234,7 +236,102 @@ fn law_block(
         let ft = masked(t, touch);
         let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
         hist[l] = ft;
-        b.f[l] = [fx, fy, ft, fnrm];
+        f[l] = [fx, fy, ft, fnrm];
+    }
+    f
+}
+
+/// Gather the relative geometry and motion (j minus i) of group `g` of the pairs `q` into its
+/// place in the ring.
+#[inline(always)]
+fn gather_group(
+    ring: &mut [Group; RING],
+    g: usize,
+    hot: &[HotDisc],
+    wr: &[f64],
+    shifts: &[[f64; 4]; 16],
+    q: PairChunk<'_>,
+) {
+    let slot = &mut ring[g % RING];
+    let start = g * LANES;
+    let end = (start + LANES).min(q.i.len());
+    let (qi, qj, qc) = (&q.i[start..end], &q.j[start..end], &q.code[start..end]);
+    if let (Ok(qi), Ok(qj), Ok(qc)) = (
+        <&[u32; LANES]>::try_from(qi),
+        <&[u32; LANES]>::try_from(qj),
+        <&[u8; LANES]>::try_from(qc),
+    ) {
+        for l in 0..LANES {
+            gather_pair(slot, l, hot, wr, shifts, qi[l], qj[l], qc[l]);
+        }
+    } else {
+        for (l, ((&i, &j), &code)) in qi.iter().zip(qj).zip(qc).enumerate() {
+            gather_pair(slot, l, hot, wr, shifts, i, j, code);
+        }
+    }
+}
+
+/// Gather one pair into lane `l` of `slot`.
+#[inline(always)]
+fn gather_pair(
+    slot: &mut Group,
+    l: usize,
+    hot: &[HotDisc],
+    wr: &[f64],
+    shifts: &[[f64; 4]; 16],
+    i: u32,
+    j: u32,
+    code: u8,
+) {
+    // Bounds-checked on purpose: without the checks the compiler turns the loop into vector
+    // gathers, which are slower than the scalar loads.
+    let (i, j) = (i as usize, j as usize);
+    slot.rel[l] = relative(&hot[i], &hot[j], &shifts[code as usize & 15]);
+    slot.wsum[l] = wr[i] + wr[j];
+}
+
+/// Store (without `SCATTER`) or scatter the forces `f` of group `g` in pair order, and add
+/// its terms to the stress sum `acc` (with `WITH_STRESS`).
+#[inline(always)]
+fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
+    g: usize,
+    f: &[[f64; 4]; LANES],
+    ring: &[Group; RING],
+    q: PairChunk<'_>,
+    out: &mut [PairForce],
+    disc: &mut [[f64; 4]],
+    mask: usize,
+    neg_xy: [u64; 4],
+    acc: &mut [f64; 4],
+) {
+    let base = g * LANES;
+    let end = (base + LANES).min(q.i.len());
+    if !SCATTER {
+        for (o, f) in out[base..end].iter_mut().zip(f) {
+            *o = PairForce::from_lanes(*f);
+        }
+    }
+    if SCATTER {
+        for ((&i, &j), f) in q.i[base..end].iter().zip(&q.j[base..end]).zip(f) {
+            let a = &mut disc[i as usize & mask];
+            *a = std::array::from_fn(|m| a[m] + f[m]);
+            let fj: [f64; 4] = std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
+            let c = &mut disc[j as usize & mask];
+            *c = std::array::from_fn(|m| c[m] + fj[m]);
+        }
+    }
+    if WITH_STRESS {
+        let grp = &ring[g % RING];
+        for l in 0..end - base {
+            let [dx, dy, _, _] = grp.rel[l];
+            let [fx, fy, _, _] = f[l];
+            *acc = [
+                acc[0] + fx * dx,
+                acc[1] + fx * dy,
+                acc[2] + fy * dx,
+                acc[3] + fy * dy,
+            ];
+        }
     }
 }
 
@@ -245,7 +342,7 @@ const NEG_XY: [u64; 4] = [1 << 63, 1 << 63, 0, 0];
 /// history `hist` in place and (without `SCATTER`) writing every pair's forces to `out`.
 /// Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy) when `WITH_STRESS`, else zeros.
 ///
-/// Pairs go in blocks of `BLOCK` from the start of the chunk; each pair gets the same IEEE
+/// Pairs go in groups of `LANES` from the start of the chunk; each pair gets the same IEEE
 /// operations whatever its place (no fused multiply–add), so a pair's force never depends on
 /// the chunking. The stress is summed in pair order from zero, so pairs with zero force (not
 /// touching) can be left out of the chunk without changing a bit of it. With `SCATTER` the
@@ -284,11 +381,6 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     // all four lanes (with known zeros in two lanes the compiler splits the vector).
     let neg_xy = std::hint::black_box(NEG_XY);
     let mut acc = [0.0f64; 4];
-    let mut b = Block {
-        rel: [[0.0; 4]; BLOCK],
-        wsum: [0.0; BLOCK],
-        f: [[0.0; 4]; BLOCK],
-    };
     let n = hist.len();
     assert!(
         q.i.len() == n
@@ -297,69 +389,63 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
             && q.kn.len() == n
             && q.rsum.len() == n
     );
-    let mut base = 0;
-    while base < n {
-        let len = (n - base).min(BLOCK);
+    // Ring of gathered groups: group `g` (pairs `g·LANES..`) sits in `ring[g % RING]`. Lanes
+    // past the end of the last group keep stale, finite values.
+    let mut ring = [Group {
+        rel: [[0.0; 4]; LANES],
+        wsum: [0.0; LANES],
+    }; RING];
+    let groups = n.div_ceil(LANES);
+    for g in 0..AHEAD.min(groups) {
+        gather_group(&mut ring, g, hot, wr, &shifts, q);
+    }
+    // Each group's forces are stored or scattered one group after its law, so the next
+    // group's law (square root, division) overlaps the scatter.
+    let mut prev = [[0.0; 4]; LANES];
+    for g in 0..groups {
+        let base = g * LANES;
+        let len = (n - base).min(LANES);
         let end = base + len;
-        let (qi, qj, qc) = (&q.i[base..end], &q.j[base..end], &q.code[base..end]);
-        // 1. Gather the relative geometry and motion (j minus i).
-        for (l, ((&i, &j), &code)) in qi.iter().zip(qj).zip(qc).enumerate() {
-            // Bounds-checked on purpose: without the checks the compiler turns this loop into
-            // vector gathers, which are slower than the scalar loads.
-            let (i, j) = (i as usize, j as usize);
-            b.rel[l] = relative(&hot[i], &hot[j], &shifts[code as usize & 15]);
-            b.wsum[l] = wr[i] + wr[j];
-        }
-        // 2. The contact law: in place for a full block, through padded copies for a short
-        // one (lanes past `len` hold stale, finite values).
+        // The contact law: in place for a full group, through padded copies for a short
+        // one.
+        let grp = &ring[g % RING];
         let h = &mut hist[base..end];
-        if len == BLOCK {
-            let kn: &[f64; BLOCK] = q.kn[base..end].try_into().unwrap();
-            let rsum: &[f64; BLOCK] = q.rsum[base..end].try_into().unwrap();
-            let h: &mut [f64; BLOCK] = h.try_into().unwrap();
-            law_block(c, &mut b, kn, rsum, h);
+        let f = if len == LANES {
+            let kn: &[f64; LANES] = q.kn[base..end].try_into().unwrap();
+            let rsum: &[f64; LANES] = q.rsum[base..end].try_into().unwrap();
+            let h: &mut [f64; LANES] = h.try_into().unwrap();
+            law_group(c, grp, kn, rsum, h)
         } else {
-            let mut t = Tail {
-                kn: [0.0; BLOCK],
-                rsum: [0.0; BLOCK],
-                ft: [0.0; BLOCK],
-            };
-            t.kn[..len].copy_from_slice(&q.kn[base..end]);
-            t.rsum[..len].copy_from_slice(&q.rsum[base..end]);
-            t.ft[..len].copy_from_slice(h);
-            law_block(c, &mut b, &t.kn, &t.rsum, &mut t.ft);
-            h.copy_from_slice(&t.ft[..len]);
+            let mut kn = [0.0; LANES];
+            let mut rsum = [0.0; LANES];
+            let mut ft = [0.0; LANES];
+            kn[..len].copy_from_slice(&q.kn[base..end]);
+            rsum[..len].copy_from_slice(&q.rsum[base..end]);
+            ft[..len].copy_from_slice(h);
+            let f = law_group(c, grp, &kn, &rsum, &mut ft);
+            h.copy_from_slice(&ft[..len]);
+            f
+        };
+        if g + AHEAD < groups {
+            gather_group(&mut ring, g + AHEAD, hot, wr, &shifts, q);
         }
-        // 3. Store or scatter in pair order.
-        if !SCATTER {
-            for (l, f) in out[base..end].iter_mut().enumerate() {
-                *f = PairForce::from_lanes(b.f[l]);
-            }
+        if g > 0 {
+            emit::<WITH_STRESS, SCATTER>(g - 1, &prev, &ring, q, out, disc, mask, neg_xy, &mut acc);
         }
-        if SCATTER {
-            for (l, (&i, &j)) in qi.iter().zip(qj).enumerate() {
-                let f = b.f[l];
-                let a = &mut disc[i as usize & mask];
-                *a = std::array::from_fn(|m| a[m] + f[m]);
-                let fj: [f64; 4] =
-                    std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
-                let c = &mut disc[j as usize & mask];
-                *c = std::array::from_fn(|m| c[m] + fj[m]);
-            }
-        }
-        if WITH_STRESS {
-            for l in 0..len {
-                let [dx, dy, _, _] = b.rel[l];
-                let [fx, fy, _, _] = b.f[l];
-                acc = [
-                    acc[0] + fx * dx,
-                    acc[1] + fx * dy,
-                    acc[2] + fy * dx,
-                    acc[3] + fy * dy,
-                ];
-            }
-        }
-        base = end;
+        prev = f;
+    }
+    if groups > 0 {
+        emit::<WITH_STRESS, SCATTER>(
+            groups - 1,
+            &prev,
+            &ring,
+            q,
+            out,
+            disc,
+            mask,
+            neg_xy,
+            &mut acc,
+        );
     }
     acc
 }
