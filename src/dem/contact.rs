@@ -283,9 +283,9 @@ fn gather_pair(
     j: u32,
     code: u8,
 ) {
-    // Bounds-checked on purpose: without the checks the compiler turns the loop into vector
-    // gathers, which are slower than the scalar loads.
-    let (i, j) = (i as usize, j as usize);
+    // `hot` and `wr` are `mask + 1` long (a power of two): `index & mask` needs no bounds check.
+    let mask = hot.len() - 1;
+    let (i, j) = (i as usize & mask, j as usize & mask);
     slot.rel[l] = relative(&hot[i], &hot[j], &shifts[code as usize & 15]);
     slot.wsum[l] = wr[i] + wr[j];
 }
