@@ -667,10 +667,16 @@ impl Assembly {
         } else {
             self.par_forces.clear();
         }
-        let work = split_chunks(&mut self.act, &mut self.par_forces);
-        let chunks: Vec<[f64; 4]> = if parallel {
+        let mut acc = [0.0; 4];
+        let mut add = |c: [f64; 4]| {
+            for m in 0..4 {
+                acc[m] += c[m];
+            }
+        };
+        if parallel {
             // Pair forces in parallel, then each disc gathers its pairs in pair order.
-            let chunks = work
+            let work = split_chunks(&mut self.act, &mut self.par_forces);
+            let chunks: Vec<[f64; 4]> = work
                 .into_par_iter()
                 .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
@@ -679,18 +685,23 @@ impl Assembly {
                 .par_chunks_mut(DISC_CHUNK)
                 .enumerate()
                 .for_each(|(c, sums)| gather(sums, c * DISC_CHUNK, forces, adj_start, adj));
-            chunks
+            chunks.into_iter().for_each(add);
         } else {
-            // One pass: pair forces and their scatter into the disc sums.
-            let disc = &mut self.disc_sums;
-            work.into_iter()
-                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, true>(&k, q, h, o, disc))
-                .collect()
-        };
-        let mut acc = [0.0; 4];
-        for c in chunks {
-            for m in 0..4 {
-                acc[m] += c[m];
+            // One pass: pair forces and their scatter into the disc sums, chunk by chunk (no
+            // per-step allocation; the stress adds up the chunks in the same order).
+            let (w, disc) = (&mut self.act, &mut self.disc_sums);
+            let mut start = 0;
+            for &end in &w.chunk_ends {
+                let q = PairChunk {
+                    i: &w.i[start..end],
+                    j: &w.j[start..end],
+                    code: &w.code[start..end],
+                    kn: &w.kn[start..end],
+                    rsum: &w.rsum[start..end],
+                };
+                let h = &mut w.hist[start..end];
+                add(evaluate_chunk::<WITH_STRESS, true>(&k, q, h, &mut [], disc));
+                start = end;
             }
         }
         acc
@@ -1020,7 +1031,7 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
     }
 }
 
-/// Split the working list and the parallel path's force array (empty on the serial path) into
+/// Split the working list and the force array of the parallel path into
 /// its work chunks.
 fn split_chunks<'a>(
     w: &'a mut WorkList,
