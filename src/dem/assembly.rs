@@ -25,7 +25,7 @@
 use super::cell::PeriodicCell;
 use super::contact::{
     evaluate_chunk, pack_hot, padded_len, pair_state, shift_code, HotDisc, Kinematics, PairChunk,
-    PairForce,
+    PairForce, PairGroup, LANES,
 };
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
@@ -114,23 +114,18 @@ const INACTIVE: u32 = u32::MAX;
 /// list was refreshed.
 #[derive(Clone, Debug, Default)]
 struct WorkList {
-    /// First disc of each pair.
-    i: Vec<u32>,
-    /// Second disc of each pair.
-    j: Vec<u32>,
-    /// Image shift of each pair (see [`shift_code`]).
-    code: Vec<u8>,
-    /// Normal stiffness (N/m).
-    kn: Vec<f64>,
-    /// `r_i + r_j` (m).
-    rsum: Vec<f64>,
-    /// Tangential force (N): the contact history, and with the geometry everything the other
-    /// readers of the pair forces need (see [`Assembly::pair_force`]).
+    /// Discs, image shift, `kn` and `rsum` of the pairs in groups of [`LANES`] (see
+    /// [`PairGroup`]). Every work chunk starts a new group; the lanes left over at the end of a
+    /// chunk are padding (all zero: no contact, no force, no history).
+    grp: Vec<PairGroup>,
+    /// Tangential force (N) of each lane of `grp` (0 for padding): the contact history, and
+    /// with the geometry everything the other readers of the pair forces need (see
+    /// [`Assembly::pair_force`]).
     hist: Vec<f64>,
-    /// Index of each pair in the Verlet list.
+    /// Index in the Verlet list of each lane of `grp` (`INACTIVE` for padding).
     idx: Vec<u32>,
-    /// End of each work chunk: the working pairs of the Verlet list's chunk (fixed chunks, so
-    /// the stress sums do not depend on the working list).
+    /// End of each work chunk (in lanes, a multiple of [`LANES`]): the working pairs of the
+    /// Verlet list's chunk (fixed chunks, so the stress sums do not depend on the working list).
     chunk_ends: Vec<usize>,
     /// For disc `k`, `adj[adj_start[k]..adj_start[k+1]]` lists its working pairs; the top bit
     /// marks the pairs where it is the second disc `j`.
@@ -142,25 +137,30 @@ struct WorkList {
 }
 
 impl WorkList {
+    /// Number of working pairs (padding not counted).
+    #[cfg(test)]
+    fn len(&self) -> usize {
+        self.idx.iter().filter(|&&k| k != INACTIVE).count()
+    }
+
     fn heap_bytes(&self) -> usize {
-        4 * (self.i.capacity()
-            + self.j.capacity()
-            + self.idx.capacity()
-            + self.adj_start.capacity()
-            + self.adj.capacity())
-            + self.code.capacity()
-            + 8 * (self.kn.capacity() + self.rsum.capacity() + self.hist.capacity())
+        std::mem::size_of::<PairGroup>() * self.grp.capacity()
+            + 4 * (self.idx.capacity() + self.adj_start.capacity() + self.adj.capacity())
+            + 8 * self.hist.capacity()
             + std::mem::size_of::<usize>() * self.chunk_ends.capacity()
     }
 }
 
-/// Per-disc adjacency of `n` discs over the pairs `(i, j)` in order: for disc `k`,
-/// `adj[start[k]..start[k+1]]` lists its pairs in increasing order, the pairs where it is `j`
-/// marked with `J_ROLE`.
-fn adjacency(n: usize, pairs: impl Iterator<Item = (u32, u32)> + Clone) -> (Vec<u32>, Vec<u32>) {
+/// Per-disc adjacency of `n` discs over the pairs `(index, i, j)` in increasing index order:
+/// for disc `k`, `adj[start[k]..start[k+1]]` lists the indices of its pairs in increasing
+/// order, the pairs where it is `j` marked with `J_ROLE`.
+fn adjacency(
+    n: usize,
+    pairs: impl Iterator<Item = (u32, u32, u32)> + Clone,
+) -> (Vec<u32>, Vec<u32>) {
     let mut start = vec![0u32; n + 1];
     let mut m = 0;
-    for (i, j) in pairs.clone() {
+    for (_, i, j) in pairs.clone() {
         start[i as usize + 1] += 1;
         start[j as usize + 1] += 1;
         m += 1;
@@ -170,12 +170,12 @@ fn adjacency(n: usize, pairs: impl Iterator<Item = (u32, u32)> + Clone) -> (Vec<
     }
     let mut fill = start.clone();
     let mut adj = vec![0u32; 2 * m];
-    for (idx, (i, j)) in pairs.enumerate() {
+    for (idx, i, j) in pairs {
         let i = i as usize;
-        adj[fill[i] as usize] = idx as u32;
+        adj[fill[i] as usize] = idx;
         fill[i] += 1;
         let j = j as usize;
-        adj[fill[j] as usize] = idx as u32 | J_ROLE;
+        adj[fill[j] as usize] = idx | J_ROLE;
         fill[j] += 1;
     }
     // Pairs were visited in index order, so each disc's list is sorted: deterministic.
@@ -213,8 +213,13 @@ impl Serialize for Assembly {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let forces: Vec<PairForce> = (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
         let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
-        let (adj_start, adj) =
-            adjacency(self.particles.len(), self.pairs.iter().map(|q| (q.i, q.j)));
+        let (adj_start, adj) = adjacency(
+            self.particles.len(),
+            self.pairs
+                .iter()
+                .enumerate()
+                .map(|(k, q)| (k as u32, q.i, q.j)),
+        );
         AssemblyWire {
             particles: &self.particles,
             cell: &self.cell,
@@ -407,12 +412,17 @@ impl Assembly {
         for q in &mut self.pairs {
             q.kn *= scale;
         }
-        for kn in &mut self.act.kn {
-            *kn *= scale;
+        for g in &mut self.act.grp {
+            for kn in &mut g.kn {
+                *kn *= scale;
+            }
         }
         self.dt = self.critical_dt() * self.integration.dt_factor;
         let mu = self.contact.mu();
         for (h, &p) in self.act.hist.iter_mut().zip(&self.act.idx) {
+            if p == INACTIVE {
+                continue;
+            }
             let cap = mu * fns[p as usize];
             if h.abs() > cap {
                 *h = cap.copysign(*h);
@@ -536,37 +546,56 @@ impl Assembly {
             }
         }
         let count = count as usize;
+        let lanes = count + LANES * self.chunk_ends.len();
         let mut w = WorkList {
-            i: Vec::with_capacity(count),
-            j: Vec::with_capacity(count),
-            code: Vec::with_capacity(count),
-            kn: Vec::with_capacity(count),
-            rsum: Vec::with_capacity(count),
-            hist: Vec::with_capacity(count),
-            idx: Vec::with_capacity(count),
+            grp: Vec::with_capacity(lanes / LANES),
+            hist: Vec::with_capacity(lanes),
+            idx: Vec::with_capacity(lanes),
             chunk_ends: Vec::with_capacity(self.chunk_ends.len()),
             ..WorkList::default()
+        };
+        // Close the group being filled, padding its free lanes.
+        let close = |w: &mut WorkList| {
+            while w.hist.len() % LANES != 0 {
+                w.hist.push(0.0);
+                w.idx.push(INACTIVE);
+            }
         };
         let mut chunk = 0;
         for (k, q) in self.pairs.iter().enumerate() {
             while self.chunk_ends.get(chunk).is_some_and(|&e| e <= k) {
-                w.chunk_ends.push(w.i.len());
+                close(&mut w);
+                w.chunk_ends.push(w.hist.len());
                 chunk += 1;
             }
             if self.active_of[k] != INACTIVE {
-                w.i.push(q.i);
-                w.j.push(q.j);
-                w.code.push(shift_code(q.sx, q.sy));
-                w.kn.push(q.kn);
-                w.rsum.push(q.rsum);
+                let lane = w.hist.len() % LANES;
+                if lane == 0 {
+                    w.grp.push(PairGroup::default());
+                }
+                let g = w.grp.last_mut().unwrap();
+                g.i[lane] = q.i;
+                g.j[lane] = q.j;
+                g.code[lane] = shift_code(q.sx, q.sy);
+                g.kn[lane] = q.kn;
+                g.rsum[lane] = q.rsum;
+                self.active_of[k] = w.hist.len() as u32;
                 w.hist.push(hist[k]);
                 w.idx.push(k as u32);
             }
         }
+        close(&mut w);
         while w.chunk_ends.len() < self.chunk_ends.len() {
-            w.chunk_ends.push(w.i.len());
+            w.chunk_ends.push(w.hist.len());
         }
-        let (start, adj) = adjacency(p.len(), w.i.iter().copied().zip(w.j.iter().copied()));
+        debug_assert_eq!(w.grp.len() * LANES, w.hist.len());
+        let (start, adj) = adjacency(
+            p.len(),
+            w.idx.iter().enumerate().filter_map(|(a, &k)| {
+                let q = self.pairs.get(k as usize)?;
+                Some((a as u32, q.i, q.j))
+            }),
+        );
         w.adj_start = start;
         w.adj = adj;
         w.h_inv = self.cell.inverse();
@@ -663,7 +692,7 @@ impl Assembly {
         // entry, so the array is only resized (not cleared every step).
         if parallel {
             self.par_forces
-                .resize(self.act.i.len(), PairForce::default());
+                .resize(self.act.hist.len(), PairForce::default());
         } else {
             self.par_forces.clear();
         }
@@ -693,11 +722,7 @@ impl Assembly {
             let mut start = 0;
             for &end in &w.chunk_ends {
                 let q = PairChunk {
-                    i: &w.i[start..end],
-                    j: &w.j[start..end],
-                    code: &w.code[start..end],
-                    kn: &w.kn[start..end],
-                    rsum: &w.rsum[start..end],
+                    grp: &w.grp[start / LANES..end / LANES],
                 };
                 let h = &mut w.hist[start..end];
                 add(evaluate_chunk::<WITH_STRESS, true>(&k, q, h, &mut [], disc));
@@ -735,7 +760,10 @@ impl Assembly {
                 .act
                 .idx
                 .iter()
-                .map(|&p| self.pair_force(p as usize))
+                .map(|&p| match p {
+                    INACTIVE => PairForce::default(),
+                    p => self.pair_force(p as usize),
+                })
                 .collect();
             let mut sums = vec![[0.0; 4]; padded_len(n)];
             gather(
@@ -1046,11 +1074,7 @@ fn split_chunks<'a>(
         let f_len = len.min(forces.len());
         let (f, f_rest) = std::mem::take(&mut forces).split_at_mut(f_len);
         let q = PairChunk {
-            i: &w.i[start..end],
-            j: &w.j[start..end],
-            code: &w.code[start..end],
-            kn: &w.kn[start..end],
-            rsum: &w.rsum[start..end],
+            grp: &w.grp[start / LANES..end / LANES],
         };
         out.push((q, h, f));
         hist = h_rest;
@@ -1142,9 +1166,9 @@ mod tests {
         let sc = compress(&mut c, steps, Some(f64::INFINITY));
         assert!(a.contact_count() > 100);
         assert!(
-            a.act.i.len() < a.pairs.len() && c.act.i.len() == c.pairs.len(),
+            a.act.len() < a.pairs.len() && c.act.len() == c.pairs.len(),
             "working list {} of {} pairs",
-            a.act.i.len(),
+            a.act.len(),
             a.pairs.len()
         );
         assert!(sa == sb && sa == sc, "stress differs");

@@ -76,7 +76,7 @@ pub struct Kinematics<'a> {
 
 /// Pairs per group: the contact law runs over a group as one short loop of straight-line
 /// vector code (one AVX-512 vector, two AVX2 vectors).
-const LANES: usize = 8;
+pub(crate) const LANES: usize = 8;
 /// Groups held in the ring of gathered geometry (a power of two).
 const RING: usize = 8;
 /// How many groups ahead of the contact law the geometry is gathered. The law's vector loads
@@ -178,15 +178,26 @@ pub fn shift_code(sx: i32, sy: i32) -> u8 {
     shift_index(sx, sy) as u8
 }
 
-/// A chunk of the working pair list as structure of arrays (all the same length): discs `i`
-/// and `j`, image shift `code` (see [`shift_code`]), `kn` (N/m) and `rsum = r_i + r_j` (m).
+/// The constants of [`LANES`] working pairs as the contact loop reads them, one record per
+/// group (so that one pointer reaches all of them): `kn` (N/m), `rsum = r_i + r_j` (m), discs
+/// `i` and `j`, image shift `code` (see [`shift_code`]). An all-zero lane is padding: it never
+/// touches (`rsum = 0`), so its force and history are zero, and its zero force added to disc 0
+/// changes no sum (a sum that starts at `+0` is never `−0`, and `x + (±0) = x` for every other
+/// `x`).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub struct PairGroup {
+    pub kn: [f64; LANES],
+    pub rsum: [f64; LANES],
+    pub i: [u32; LANES],
+    pub j: [u32; LANES],
+    pub code: [u8; LANES],
+}
+
+/// A chunk of the working pair list: whole groups of pairs.
 #[derive(Clone, Copy)]
 pub struct PairChunk<'a> {
-    pub i: &'a [u32],
-    pub j: &'a [u32],
-    pub code: &'a [u8],
-    pub kn: &'a [f64],
-    pub rsum: &'a [f64],
+    pub grp: &'a [PairGroup],
 }
 
 /// Gathered relative geometry and motion of one group of pairs.
@@ -253,21 +264,9 @@ fn gather_group(
     q: PairChunk<'_>,
 ) {
     let slot = &mut ring[g % RING];
-    let start = g * LANES;
-    let end = (start + LANES).min(q.i.len());
-    let (qi, qj, qc) = (&q.i[start..end], &q.j[start..end], &q.code[start..end]);
-    if let (Ok(qi), Ok(qj), Ok(qc)) = (
-        <&[u32; LANES]>::try_from(qi),
-        <&[u32; LANES]>::try_from(qj),
-        <&[u8; LANES]>::try_from(qc),
-    ) {
-        for l in 0..LANES {
-            gather_pair(slot, l, hot, wr, shifts, qi[l], qj[l], qc[l]);
-        }
-    } else {
-        for (l, ((&i, &j), &code)) in qi.iter().zip(qj).zip(qc).enumerate() {
-            gather_pair(slot, l, hot, wr, shifts, i, j, code);
-        }
+    let p = &q.grp[g];
+    for l in 0..LANES {
+        gather_pair(slot, l, hot, wr, shifts, p.i[l], p.j[l], p.code[l]);
     }
 }
 
@@ -305,14 +304,15 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     acc: &mut [f64; 4],
 ) {
     let base = g * LANES;
-    let end = (base + LANES).min(q.i.len());
+    let p = &q.grp[g];
     if !SCATTER {
-        for (o, f) in out[base..end].iter_mut().zip(f) {
+        let out: &mut [PairForce; LANES] = (&mut out[base..base + LANES]).try_into().unwrap();
+        for (o, f) in out.iter_mut().zip(f) {
             *o = PairForce::from_lanes(*f);
         }
     }
     if SCATTER {
-        for ((&i, &j), f) in q.i[base..end].iter().zip(&q.j[base..end]).zip(f) {
+        for ((&i, &j), f) in p.i.iter().zip(&p.j).zip(f) {
             let a = &mut disc[i as usize & mask];
             *a = std::array::from_fn(|m| a[m] + f[m]);
             let fj: [f64; 4] = std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
@@ -322,7 +322,7 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     }
     if WITH_STRESS {
         let grp = &ring[g % RING];
-        for l in 0..end - base {
+        for l in 0..LANES {
             let [dx, dy, _, _] = grp.rel[l];
             let [fx, fy, _, _] = f[l];
             *acc = [
@@ -339,13 +339,15 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
 const NEG_XY: [u64; 4] = [1 << 63, 1 << 63, 0, 0];
 
 /// Evaluate forces of the pairs `q` (a chunk of the working list), updating their tangential
-/// history `hist` in place and (without `SCATTER`) writing every pair's forces to `out`.
+/// history `hist` (one entry per lane) in place and (without `SCATTER`) writing every lane's
+/// forces to `out`.
 /// Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy) when `WITH_STRESS`, else zeros.
 ///
 /// Pairs go in groups of `LANES` from the start of the chunk; each pair gets the same IEEE
 /// operations whatever its place (no fused multiply–add), so a pair's force never depends on
 /// the chunking. The stress is summed in pair order from zero, so pairs with zero force (not
-/// touching) can be left out of the chunk without changing a bit of it. With `SCATTER` the
+/// touching, or padding lanes of [`PairGroup`]) can be left out of the chunk or added to it
+/// without changing a bit of it. With `SCATTER` the
 /// per-disc sums `(Σfx, Σfy, Σft, Σfn)` are accumulated into `disc` as well, in pair order:
 /// `+f` into disc `i`, `(−fx, −fy, ft, fn)` into disc `j` (as `c + (−f)`, which IEEE defines
 /// to be `c − f`). A gather over the sorted adjacency reproduces exactly this order (see
@@ -381,51 +383,23 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     // all four lanes (with known zeros in two lanes the compiler splits the vector).
     let neg_xy = std::hint::black_box(NEG_XY);
     let mut acc = [0.0f64; 4];
-    let n = hist.len();
-    assert!(
-        q.i.len() == n
-            && q.j.len() == n
-            && q.code.len() == n
-            && q.kn.len() == n
-            && q.rsum.len() == n
-    );
-    // Ring of gathered groups: group `g` (pairs `g·LANES..`) sits in `ring[g % RING]`. Lanes
-    // past the end of the last group keep stale, finite values.
+    let groups = q.grp.len();
+    assert!(hist.len() == groups * LANES && (SCATTER || out.len() == hist.len()));
+    // Ring of gathered groups: group `g` sits in `ring[g % RING]`.
     let mut ring = [Group {
         rel: [[0.0; 4]; LANES],
         wsum: [0.0; LANES],
     }; RING];
-    let groups = n.div_ceil(LANES);
     for g in 0..AHEAD.min(groups) {
         gather_group(&mut ring, g, hot, wr, &shifts, q);
     }
     // Each group's forces are stored or scattered one group after its law, so the next
     // group's law (square root, division) overlaps the scatter.
     let mut prev = [[0.0; 4]; LANES];
-    for g in 0..groups {
-        let base = g * LANES;
-        let len = (n - base).min(LANES);
-        let end = base + len;
-        // The contact law: in place for a full group, through padded copies for a short
-        // one.
-        let grp = &ring[g % RING];
-        let h = &mut hist[base..end];
-        let f = if len == LANES {
-            let kn: &[f64; LANES] = q.kn[base..end].try_into().unwrap();
-            let rsum: &[f64; LANES] = q.rsum[base..end].try_into().unwrap();
-            let h: &mut [f64; LANES] = h.try_into().unwrap();
-            law_group(c, grp, kn, rsum, h)
-        } else {
-            let mut kn = [0.0; LANES];
-            let mut rsum = [0.0; LANES];
-            let mut ft = [0.0; LANES];
-            kn[..len].copy_from_slice(&q.kn[base..end]);
-            rsum[..len].copy_from_slice(&q.rsum[base..end]);
-            ft[..len].copy_from_slice(h);
-            let f = law_group(c, grp, &kn, &rsum, &mut ft);
-            h.copy_from_slice(&ft[..len]);
-            f
-        };
+    for (g, h) in hist.chunks_exact_mut(LANES).enumerate() {
+        let p = &q.grp[g];
+        let h: &mut [f64; LANES] = h.try_into().unwrap();
+        let f = law_group(c, &ring[g % RING], &p.kn, &p.rsum, h);
         if g + AHEAD < groups {
             gather_group(&mut ring, g + AHEAD, hot, wr, &shifts, q);
         }
