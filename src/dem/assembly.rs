@@ -12,9 +12,10 @@
 //!    relative motion over the step.
 //!
 //! Two-level list: the contact loop runs over a *working list*, the pairs of the Verlet list
-//! whose gap is below `ACTIVE_MARGIN · skin` or that carry tangential history, stored as
-//! structure of arrays with the history in place. The pairs left out cannot touch before the
-//! next refill, so their forces and history are exactly zero; every sum over pairs (disc sums,
+//! whose gap is below `ACTIVE_MARGIN · skin` or that carry tangential history, stored in
+//! records of 8 pairs (structure of arrays within a record, each work chunk padded to whole
+//! records with zero lanes), with the history in place. The pairs left out cannot touch before
+//! the next refill, so their forces and history are exactly zero; every sum over pairs (disc sums,
 //! stress) runs in Verlet-list order from zero within fixed chunks of the Verlet list, so
 //! leaving out zero terms changes no bit: results do not depend on when the working list was
 //! refilled (nor on saving and loading, which keeps the Verlet list as `Vec<Pair>`).
@@ -108,8 +109,8 @@ pub struct Assembly {
 const INACTIVE: u32 = u32::MAX;
 
 /// The working list: the pairs of the Verlet list whose gap is below the margin (or that carry
-/// tangential history), in list order, as structure of arrays for the contact loop. The pairs
-/// left out do not touch until the next refresh, so their forces and history are exactly zero
+/// tangential history), in list order, in records of [`LANES`] pairs for the contact loop. The
+/// pairs left out do not touch until the next refresh, so their forces and history are exactly zero
 /// and leaving them out of every sum changes no bit of it: results do not depend on when the
 /// list was refreshed.
 #[derive(Clone, Debug, Default)]
