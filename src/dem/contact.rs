@@ -74,10 +74,18 @@ pub struct Kinematics<'a> {
     pub mu: f64,
 }
 
-/// Pairs evaluated per block: the block's geometry is gathered into short arrays, the contact
-/// law runs over them as a plain loop (the compiler turns it into vector instructions), and
-/// the results are scattered in pair order.
-const BLOCK: usize = 128;
+/// Pairs per group: the contact law runs over a group as one short loop of straight-line
+/// vector code (one AVX-512 vector, two AVX2 vectors).
+pub(crate) const LANES: usize = 8;
+/// Groups held in the ring of gathered geometry (a power of two).
+const RING: usize = 8;
+/// How many groups ahead of the contact law the geometry is gathered. The law's vector loads
+/// then read stores that have long retired (no failed store forwarding), and the gather of
+/// later pairs (loads, integer work) overlaps the square root and division of the law.
+const AHEAD: usize = 4;
+// Group `g + AHEAD` is gathered while group `g - 1` (stored or scattered after the law of
+// group `g`) still needs its slot.
+const _: () = assert!(AHEAD + 1 < RING && RING.is_power_of_two());
 /// Distance floor (m) that keeps `1/d` finite for coincident centres.
 const D_MIN: f64 = 1e-300;
 
@@ -170,31 +178,35 @@ pub fn shift_code(sx: i32, sy: i32) -> u8 {
     shift_index(sx, sy) as u8
 }
 
-/// A chunk of the working pair list as structure of arrays (all the same length): discs `i`
-/// and `j`, image shift `code` (see [`shift_code`]), `kn` (N/m) and `rsum = r_i + r_j` (m).
+/// The constants of [`LANES`] working pairs as the contact loop reads them, one record per
+/// group (so that one pointer reaches all of them): `kn` (N/m), `rsum = r_i + r_j` (m), discs
+/// `i` and `j`, image shift `code` (see [`shift_code`]). An all-zero lane is padding: it never
+/// touches (`rsum = 0`), so its force and history are zero, and its zero force added to disc 0
+/// changes no sum (a sum that starts at `+0` is never `−0`, and `x + (±0) = x` for every other
+/// `x`).
+#[derive(Clone, Copy, Debug, Default)]
+#[repr(C, align(64))]
+pub struct PairGroup {
+    pub kn: [f64; LANES],
+    pub rsum: [f64; LANES],
+    pub i: [u32; LANES],
+    pub j: [u32; LANES],
+    pub code: [u8; LANES],
+}
+
+/// A chunk of the working pair list: whole groups of pairs.
 #[derive(Clone, Copy)]
 pub struct PairChunk<'a> {
-    pub i: &'a [u32],
-    pub j: &'a [u32],
-    pub code: &'a [u8],
-    pub kn: &'a [f64],
-    pub rsum: &'a [f64],
+    pub grp: &'a [PairGroup],
 }
 
-/// Gathered inputs and results of one block.
-struct Block {
+/// Gathered relative geometry and motion of one group of pairs.
+#[derive(Clone, Copy)]
+struct Group {
     /// `relative()` of each pair.
-    rel: [[f64; 4]; BLOCK],
-    wsum: [f64; BLOCK],
-    /// `[fx, fy, ft, fn]` of each pair.
-    f: [[f64; 4]; BLOCK],
-}
-
-/// Per-block copies of the per-pair inputs for a short (last) block.
-struct Tail {
-    kn: [f64; BLOCK],
-    rsum: [f64; BLOCK],
-    ft: [f64; BLOCK],
+    rel: [[f64; 4]; LANES],
+    /// `ω_i r_i + ω_j r_j` of each pair (m/s).
+    wsum: [f64; LANES],
 }
 
 /// Step constants of the contact law.
@@ -205,20 +217,21 @@ struct LawCoeffs {
     mu: f64,
 }
 
-/// The contact law over one block, lane by lane, branch-free: pairs that do not touch get zero
-/// force and history. Reads the block's geometry, `kn`, `rsum` and the history `ft` (updated in
-/// place), writes `b.f`.
+/// The contact law over one group, lane by lane, branch-free: pairs that do not touch get
+/// zero force and history. Reads the group's geometry, `kn`, `rsum` and the history `ft`
+/// (updated in place), returns `[fx, fy, ft, fn]` of each pair.
 #[inline(always)]
-fn law_block(
+fn law_group(
     c: LawCoeffs,
-    b: &mut Block,
-    kn: &[f64; BLOCK],
-    rsum: &[f64; BLOCK],
-    hist: &mut [f64; BLOCK],
-) {
+    g: &Group,
+    kn: &[f64; LANES],
+    rsum: &[f64; LANES],
+    hist: &mut [f64; LANES],
+) -> [[f64; 4]; LANES] {
     let [l00, l01, l10, l11] = c.l;
-    for l in 0..BLOCK {
-        let [dx, dy, dvx, dvy] = b.rel[l];
+    let mut f = [[0.0; 4]; LANES];
+    for l in 0..LANES {
+        let [dx, dy, dvx, dvy] = g.rel[l];
         let (kn, rsum) = (kn[l], rsum[l]);
         let touch = dx * dx + dy * dy < rsum * rsum;
         let (nx, ny, d) = normal(dx, dy);
@@ -226,7 +239,7 @@ fn law_block(
         // Relative velocity of the contact points, tangential component.
         let rvx = dvx + l00 * dx + l01 * dy;
         let rvy = dvy + l10 * dx + l11 * dy;
-        let vt = -rvx * ny + rvy * nx - b.wsum[l];
+        let vt = -rvx * ny + rvy * nx - g.wsum[l];
         let trial = hist[l] + c.kt_dt * kn * vt;
         let cap = c.mu * fnrm;
         let t = if trial < -cap { -cap } else { trial };
@@ -234,7 +247,91 @@ fn law_block(
         let ft = masked(t, touch);
         let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
         hist[l] = ft;
-        b.f[l] = [fx, fy, ft, fnrm];
+        f[l] = [fx, fy, ft, fnrm];
+    }
+    f
+}
+
+/// Gather the relative geometry and motion (j minus i) of group `g` of the pairs `q` into its
+/// place in the ring.
+#[inline(always)]
+fn gather_group(
+    ring: &mut [Group; RING],
+    g: usize,
+    hot: &[HotDisc],
+    wr: &[f64],
+    shifts: &[[f64; 4]; 16],
+    q: PairChunk<'_>,
+) {
+    let slot = &mut ring[g % RING];
+    let p = &q.grp[g];
+    for l in 0..LANES {
+        gather_pair(slot, l, hot, wr, shifts, p.i[l], p.j[l], p.code[l]);
+    }
+}
+
+/// Gather one pair into lane `l` of `slot`.
+#[inline(always)]
+fn gather_pair(
+    slot: &mut Group,
+    l: usize,
+    hot: &[HotDisc],
+    wr: &[f64],
+    shifts: &[[f64; 4]; 16],
+    i: u32,
+    j: u32,
+    code: u8,
+) {
+    // `hot` and `wr` are `mask + 1` long (a power of two): `index & mask` needs no bounds check.
+    let mask = hot.len() - 1;
+    let (i, j) = (i as usize & mask, j as usize & mask);
+    slot.rel[l] = relative(&hot[i], &hot[j], &shifts[code as usize & 15]);
+    slot.wsum[l] = wr[i] + wr[j];
+}
+
+/// Store (without `SCATTER`) or scatter the forces `f` of group `g` in pair order, and add
+/// its terms to the stress sum `acc` (with `WITH_STRESS`).
+#[inline(always)]
+fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
+    g: usize,
+    f: &[[f64; 4]; LANES],
+    ring: &[Group; RING],
+    q: PairChunk<'_>,
+    out: &mut [PairForce],
+    disc: &mut [[f64; 4]],
+    mask: usize,
+    neg_xy: [u64; 4],
+    acc: &mut [f64; 4],
+) {
+    let base = g * LANES;
+    let p = &q.grp[g];
+    if !SCATTER {
+        let out: &mut [PairForce; LANES] = (&mut out[base..base + LANES]).try_into().unwrap();
+        for (o, f) in out.iter_mut().zip(f) {
+            *o = PairForce::from_lanes(*f);
+        }
+    }
+    if SCATTER {
+        for ((&i, &j), f) in p.i.iter().zip(&p.j).zip(f) {
+            let a = &mut disc[i as usize & mask];
+            *a = std::array::from_fn(|m| a[m] + f[m]);
+            let fj: [f64; 4] = std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
+            let c = &mut disc[j as usize & mask];
+            *c = std::array::from_fn(|m| c[m] + fj[m]);
+        }
+    }
+    if WITH_STRESS {
+        let grp = &ring[g % RING];
+        for l in 0..LANES {
+            let [dx, dy, _, _] = grp.rel[l];
+            let [fx, fy, _, _] = f[l];
+            *acc = [
+                acc[0] + fx * dx,
+                acc[1] + fx * dy,
+                acc[2] + fy * dx,
+                acc[3] + fy * dy,
+            ];
+        }
     }
 }
 
@@ -242,13 +339,15 @@ fn law_block(
 const NEG_XY: [u64; 4] = [1 << 63, 1 << 63, 0, 0];
 
 /// Evaluate forces of the pairs `q` (a chunk of the working list), updating their tangential
-/// history `hist` in place and (without `SCATTER`) writing every pair's forces to `out`.
+/// history `hist` (one entry per lane) in place and (without `SCATTER`) writing every lane's
+/// forces to `out`.
 /// Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy) when `WITH_STRESS`, else zeros.
 ///
-/// Pairs go in blocks of `BLOCK` from the start of the chunk; each pair gets the same IEEE
+/// Pairs go in groups of `LANES` from the start of the chunk; each pair gets the same IEEE
 /// operations whatever its place (no fused multiply–add), so a pair's force never depends on
 /// the chunking. The stress is summed in pair order from zero, so pairs with zero force (not
-/// touching) can be left out of the chunk without changing a bit of it. With `SCATTER` the
+/// touching, or padding lanes of [`PairGroup`]) can be left out of the chunk or added to it
+/// without changing a bit of it. With `SCATTER` the
 /// per-disc sums `(Σfx, Σfy, Σft, Σfn)` are accumulated into `disc` as well, in pair order:
 /// `+f` into disc `i`, `(−fx, −fy, ft, fn)` into disc `j` (as `c + (−f)`, which IEEE defines
 /// to be `c − f`). A gather over the sorted adjacency reproduces exactly this order (see
@@ -284,82 +383,43 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     // all four lanes (with known zeros in two lanes the compiler splits the vector).
     let neg_xy = std::hint::black_box(NEG_XY);
     let mut acc = [0.0f64; 4];
-    let mut b = Block {
-        rel: [[0.0; 4]; BLOCK],
-        wsum: [0.0; BLOCK],
-        f: [[0.0; 4]; BLOCK],
-    };
-    let n = hist.len();
-    assert!(
-        q.i.len() == n
-            && q.j.len() == n
-            && q.code.len() == n
-            && q.kn.len() == n
-            && q.rsum.len() == n
-    );
-    let mut base = 0;
-    while base < n {
-        let len = (n - base).min(BLOCK);
-        let end = base + len;
-        let (qi, qj, qc) = (&q.i[base..end], &q.j[base..end], &q.code[base..end]);
-        // 1. Gather the relative geometry and motion (j minus i).
-        for (l, ((&i, &j), &code)) in qi.iter().zip(qj).zip(qc).enumerate() {
-            // Bounds-checked on purpose: without the checks the compiler turns this loop into
-            // vector gathers, which are slower than the scalar loads.
-            let (i, j) = (i as usize, j as usize);
-            b.rel[l] = relative(&hot[i], &hot[j], &shifts[code as usize & 15]);
-            b.wsum[l] = wr[i] + wr[j];
+    let groups = q.grp.len();
+    assert!(hist.len() == groups * LANES && (SCATTER || out.len() == hist.len()));
+    // Ring of gathered groups: group `g` sits in `ring[g % RING]`.
+    let mut ring = [Group {
+        rel: [[0.0; 4]; LANES],
+        wsum: [0.0; LANES],
+    }; RING];
+    for g in 0..AHEAD.min(groups) {
+        gather_group(&mut ring, g, hot, wr, &shifts, q);
+    }
+    // Each group's forces are stored or scattered one group after its law, so the next
+    // group's law (square root, division) overlaps the scatter.
+    let mut prev = [[0.0; 4]; LANES];
+    for (g, h) in hist.chunks_exact_mut(LANES).enumerate() {
+        let p = &q.grp[g];
+        let h: &mut [f64; LANES] = h.try_into().unwrap();
+        let f = law_group(c, &ring[g % RING], &p.kn, &p.rsum, h);
+        if g + AHEAD < groups {
+            gather_group(&mut ring, g + AHEAD, hot, wr, &shifts, q);
         }
-        // 2. The contact law: in place for a full block, through padded copies for a short
-        // one (lanes past `len` hold stale, finite values).
-        let h = &mut hist[base..end];
-        if len == BLOCK {
-            let kn: &[f64; BLOCK] = q.kn[base..end].try_into().unwrap();
-            let rsum: &[f64; BLOCK] = q.rsum[base..end].try_into().unwrap();
-            let h: &mut [f64; BLOCK] = h.try_into().unwrap();
-            law_block(c, &mut b, kn, rsum, h);
-        } else {
-            let mut t = Tail {
-                kn: [0.0; BLOCK],
-                rsum: [0.0; BLOCK],
-                ft: [0.0; BLOCK],
-            };
-            t.kn[..len].copy_from_slice(&q.kn[base..end]);
-            t.rsum[..len].copy_from_slice(&q.rsum[base..end]);
-            t.ft[..len].copy_from_slice(h);
-            law_block(c, &mut b, &t.kn, &t.rsum, &mut t.ft);
-            h.copy_from_slice(&t.ft[..len]);
+        if g > 0 {
+            emit::<WITH_STRESS, SCATTER>(g - 1, &prev, &ring, q, out, disc, mask, neg_xy, &mut acc);
         }
-        // 3. Store or scatter in pair order.
-        if !SCATTER {
-            for (l, f) in out[base..end].iter_mut().enumerate() {
-                *f = PairForce::from_lanes(b.f[l]);
-            }
-        }
-        if SCATTER {
-            for (l, (&i, &j)) in qi.iter().zip(qj).enumerate() {
-                let f = b.f[l];
-                let a = &mut disc[i as usize & mask];
-                *a = std::array::from_fn(|m| a[m] + f[m]);
-                let fj: [f64; 4] =
-                    std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
-                let c = &mut disc[j as usize & mask];
-                *c = std::array::from_fn(|m| c[m] + fj[m]);
-            }
-        }
-        if WITH_STRESS {
-            for l in 0..len {
-                let [dx, dy, _, _] = b.rel[l];
-                let [fx, fy, _, _] = b.f[l];
-                acc = [
-                    acc[0] + fx * dx,
-                    acc[1] + fx * dy,
-                    acc[2] + fy * dx,
-                    acc[3] + fy * dy,
-                ];
-            }
-        }
-        base = end;
+        prev = f;
+    }
+    if groups > 0 {
+        emit::<WITH_STRESS, SCATTER>(
+            groups - 1,
+            &prev,
+            &ring,
+            q,
+            out,
+            disc,
+            mask,
+            neg_xy,
+            &mut acc,
+        );
     }
     acc
 }
