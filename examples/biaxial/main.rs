@@ -30,7 +30,7 @@ use clap::Parser;
 use std::path::PathBuf;
 
 /// Default preset when neither a scene file nor --preset is given.
-const DEFAULT_PRESET: &str = "fast";
+const DEFAULT_PRESET: &str = "fast-switch";
 
 #[derive(Parser, Debug)]
 #[command(
@@ -40,7 +40,7 @@ const DEFAULT_PRESET: &str = "fast";
 struct Cli {
     /// Scene TOML file (default: the preset).
     scene: Option<PathBuf>,
-    /// Built-in preset: fast (default), fast-seeded, fast-switch, fast-imperfect, fine-imperfect, paper-2013, quick, elastic, drucker-prager.
+    /// Built-in preset: fast-switch (default), fast, fast-seeded, fast-imperfect, fine-imperfect, paper-2013, quick, elastic, drucker-prager.
     #[arg(long)]
     preset: Option<String>,
     /// Output folder (default: out/biaxial-<preset or scene name>).
