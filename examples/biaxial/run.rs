@@ -443,11 +443,19 @@ pub fn run_with(
             scene.analysis.localization_persist,
         );
         rows.push(row);
-        if let Some(k) = ctx.fa {
-            let st = solver.mat.states().map_err(|e| e.to_string())?;
-            let fa = st.iter().map(|v| v[k]).collect();
+        // every point's Fa after this increment (the band history, and the onset's Fa)
+        let fa_now: Option<Vec<f64>> = match ctx.fa {
+            Some(k) => {
+                let st = solver.mat.states().map_err(|e| e.to_string())?;
+                Some(st.iter().map(|v| v[k]).collect())
+            }
+            None => None,
+        };
+        if let Some(fa) = &fa_now {
             let eq = solver.state.strain.iter().map(deviatoric_strain).collect();
-            tracker.history.push((solver.state.axial_strain, fa, eq));
+            tracker
+                .history
+                .push((solver.state.axial_strain, fa.clone(), eq));
         }
         pb.set_position((1000.0 * solver.state.axial_strain / target) as u64);
         pb.set_message(format!(
@@ -460,10 +468,8 @@ pub fn run_with(
             res.residuals.last().copied().unwrap_or(0.0)
         ));
         if confirmed {
-            if let Some(k) = ctx.fa {
-                let st = solver.mat.states().map_err(|e| e.to_string())?;
-                let fa: Vec<f64> = st.iter().map(|v| v[k]).collect();
-                tracker.record_fa_at_onset(&res.dstrain, &fa);
+            if let Some(fa) = &fa_now {
+                tracker.record_fa_at_onset(&res.dstrain, fa);
             }
             if scene.output.pictures {
                 ctx.contours(&solver, "onset", &[])?;
