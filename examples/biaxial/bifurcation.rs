@@ -117,15 +117,11 @@ pub fn kernel_mode(
         .sum::<f64>()
         .sqrt()
         / norm(&kv).max(f64::MIN_POSITIVE);
-    let big = v
-        .iter()
-        .copied()
-        .max_by(|a, b| a.abs().total_cmp(&b.abs()))
-        .unwrap_or(0.0);
+    // v is finite and of unit norm (checked in every iteration)
     Ok(KernelMode {
         mode: normalized(v),
         eigenvalue: lambda,
-        residual: if big.is_finite() { res } else { f64::NAN },
+        residual: res,
     })
 }
 
