@@ -188,4 +188,13 @@ fn bench_reports_throughput_as_json() {
     }
     assert_eq!(b["particles"], 150);
     assert_eq!(b["steps"], 200);
+    // Ten equal segments timed on their own: the overall rate is their harmonic mean, so the
+    // best segment is at least the overall rate (within the timer overhead) and the median lies
+    // between the worst and the best.
+    assert_eq!(b["segments"], 10);
+    let best = b["best_segment_steps_per_s"].as_f64().unwrap();
+    let median = b["median_segment_steps_per_s"].as_f64().unwrap();
+    let overall = b["steps_per_s"].as_f64().unwrap();
+    assert!(best >= median && median > 0.0, "{b}");
+    assert!(best >= 0.99 * overall, "best segment {best} vs overall {overall}");
 }

@@ -640,3 +640,93 @@ fn branch_switch_kick_vanishes_when_the_solution_is_unique() {
         );
     }
 }
+
+/// Drive the onset detector with a synthetic strain history: `n` Gauss points, increments of
+/// axial strain `h`, each point's increment `shape(k, axial) · [0.5, −1, 0] · h` plus a noise
+/// of fixed amplitude `noise` (in every component, the same whatever `h`, as the DEM noise
+/// floor). Returns the onset axial strain and the tracker.
+fn drive_onset(
+    h: f64,
+    total: f64,
+    noise: f64,
+    window: f64,
+    shape: impl Fn(usize, f64) -> f64,
+) -> (Option<f64>, analysis::Tracker) {
+    let n = 240;
+    let mut seed = 12345u64;
+    let mut uniform = move || {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+    };
+    let rule = analysis::OnsetRule {
+        cov: 0.5,
+        persist: 2,
+        window,
+    };
+    let mut t = analysis::Tracker::default();
+    let mut strain = vec![[0.0f64; 3]; n];
+    let mut axial = 0.0;
+    let steps = (total / h).round() as usize;
+    for inc in 1..=steps {
+        let before = strain.clone();
+        for (k, e) in strain.iter_mut().enumerate() {
+            let s = shape(k, axial);
+            for (c, d) in [0.5, -1.0, 0.0].iter().enumerate() {
+                e[c] += s * d * h + noise * uniform();
+            }
+        }
+        let axial_before = axial;
+        axial = inc as f64 * h;
+        t.feed(&before, &strain, axial_before, axial, inc, rule);
+    }
+    (t.onset_axial, t)
+}
+
+#[test]
+fn onset_rule_is_not_fooled_by_small_increments_and_finds_a_persistent_band() {
+    let uniform = |_: usize, _: f64| 1.0;
+    // A homogeneous response under a noise floor of 3e-6 per increment: with increments of
+    // 1e-6 the per-increment CoV is O(1) and the per-increment rule reports an onset at once;
+    // over windows of 0.1 % the noise adds up as a random walk and the rule stays silent.
+    let (per_increment, _) = drive_onset(1e-6, 5e-3, 3e-6, 0.0, uniform);
+    assert!(
+        per_increment.is_some_and(|a| a < 1e-4),
+        "the per-increment rule should be fooled here: {per_increment:?}"
+    );
+    let (windowed, t) = drive_onset(1e-6, 5e-3, 3e-6, 1e-3, uniform);
+    assert!(windowed.is_none(), "false onset at {windowed:?}");
+    assert!(t.onset_strain.is_empty());
+    // The same with increments 100 times larger: no onset either way.
+    for window in [0.0, 1e-3] {
+        let (a, _) = drive_onset(1e-4, 5e-3, 3e-6, window, uniform);
+        assert!(a.is_none(), "window {window}: false onset at {a:?}");
+    }
+    // A band from 1 % on: one point in five takes 5× the deviatoric increment, the rest
+    // half of it. With windows of 0.1 % and increments of 2.5e-4 the first window with band
+    // strain is (1.0 %, 1.1 %]: the onset is its end, confirmed by the next one, and the strain
+    // since the onset is the band's.
+    let band = |k: usize, axial: f64| {
+        if axial < 0.01 - 1e-12 {
+            1.0
+        } else if k % 5 == 0 {
+            5.0
+        } else {
+            0.5
+        }
+    };
+    let (onset, t) = drive_onset(2.5e-4, 2e-2, 1e-6, 1e-3, band);
+    let onset = onset.expect("the band is found");
+    assert!((onset - 0.011).abs() < 1e-9, "onset at {onset}");
+    assert_eq!(t.onset_increment, Some(44));
+    let f = t.band_field(&vec![[0.0; 3]; 240]);
+    assert_eq!(f.len(), 240);
+    // the strain at the onset is the state before the band: 1 % of homogeneous compression
+    let e0 = output::deviatoric_strain(&t.onset_strain[1]);
+    let homogeneous = output::deviatoric_strain(&[0.005, -0.01, 0.0]);
+    assert!(
+        (e0 / homogeneous - 1.0).abs() < 0.01,
+        "{e0} vs {homogeneous}"
+    );
+}

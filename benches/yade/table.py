@@ -77,6 +77,23 @@ def main():
             f"{g.get('load1', '–')} / {y.get('load1', '–')} |"
         )
     w("")
+    w("Each timed run is cut into equal segments timed on their own (same segments for both codes). Another job on")
+    w("the host (a busy sibling hyperthread, a neighbour's memory traffic) slows a segment; the best segment is the")
+    w("rate least disturbed, the median the typical one:")
+    w("")
+    w("| discs | segments | grainmat best / median steps/s | YADE best / median steps/s | grainmat / YADE (best) | grainmat / YADE (median) |")
+    w("|---:|---:|---:|---:|---:|---:|")
+    for r in runs:
+        g, y = r["grainmat"], r["yade"]
+        gb, gm = g.get("best_segment_steps_per_s"), g.get("median_segment_steps_per_s")
+        yb, ym = y.get("best_segment_steps_per_s"), y.get("median_segment_steps_per_s")
+        if None in (gb, gm, yb, ym):
+            continue
+        w(
+            f"| {r['n']} | {g.get('segments', '–')} / {y.get('segments', '–')} | {sig(gb)} / {sig(gm)} | "
+            f"{sig(yb)} / {sig(ym)} | {gb / yb:.1f}× | {gm / ym:.1f}× |"
+        )
+    w("")
     w("Run details:")
     w("")
     w("| discs | dt (s) | warm-up + timed steps | axial strain/step | p of the packing (kPa), grainmat / YADE after its 1st step | grainmat Verlet rebuilds (warm-up + timed) | YADE collider runs (timed part; all) | YADE verletDist (m) | grainmat wall (s) | YADE wall (s) |")

@@ -62,6 +62,9 @@ from yade import (
 import yade.config
 from yade import timing
 
+# Segments of the timed part, each timed on its own (best_segment_steps_per_s).
+SEGMENTS = 10
+
 
 def parse_args(argv):
     ap = argparse.ArgumentParser(prog="yade_rve.py", description=__doc__)
@@ -214,11 +217,22 @@ def main():
         O.run(a.warmup - 1, True)
     warm_steps = O.iter
     coll_before = collider.numAction
+    # The timed steps in SEGMENTS equal segments, each timed on its own, as grainmat bench
+    # does: on a shared machine the best segment is the rate least disturbed by other jobs.
+    segment_rates = []
+    done = 0
     t0 = time.perf_counter()
     cpu0 = time.process_time()
-    O.run(a.steps, True)
+    for seg in range(1, SEGMENTS + 1):
+        end = a.steps * seg // SEGMENTS
+        if end > done:
+            ts = time.perf_counter()
+            O.run(end - done, True)
+            segment_rates.append((end - done) / (time.perf_counter() - ts))
+            done = end
     wall = time.perf_counter() - t0
     cpu = time.process_time() - cpu0
+    segment_rates.sort()
     collider_runs = collider.numAction - coll_before
     collider_runs_total = collider.numAction  # initial sort + warm-up + timed part
     stress_end = stress_2d(lz, t)
@@ -259,6 +273,9 @@ def main():
         "cpu_s": cpu,
         "steps_per_s": a.steps / wall,
         "particle_steps_per_s": a.steps * len(discs) / wall,
+        "segments": len(segment_rates),
+        "best_segment_steps_per_s": segment_rates[-1] if segment_rates else None,
+        "median_segment_steps_per_s": segment_rates[len(segment_rates) // 2] if segment_rates else None,
         "contacts": contacts,
         "dt": O.dt,
         "strain_per_step": a.strain_per_step,

@@ -1,9 +1,14 @@
 //! Objective post-processing definitions (documented in docs/biaxial-host.md).
 //!
-//! * Localization onset: the first increment of the first run of `localization_persist`
-//!   consecutive increments in which the coefficient of variation (population std / mean) of the
-//!   incremental deviatoric strain Δεq over all Gauss points exceeds `localization_cov`. The
-//!   onset axial strain is the sample's axial strain at the end of that increment.
+//! * Localization onset: the strain path is cut into windows of at least `localization_window`
+//!   axial strain (whole increments; 0: every increment is a window). The onset is the first
+//!   window of the first run of `localization_persist` consecutive windows in which the
+//!   coefficient of variation (population std / mean) over all Gauss points of the deviatoric
+//!   strain accumulated over the window, Δεq, exceeds `localization_cov`; the onset axial
+//!   strain is the sample's axial strain at the end of that window. A window of fixed strain
+//!   keeps the measure independent of how the solver cut the increments: the DEM noise has a
+//!   floor that does not shrink with the increment, so per-increment CoV grows as increments
+//!   get smaller, while over a window the noise adds up more slowly than a band's strain.
 //! * Band angle: `f` = εq of the strain accumulated since the onset (`ε - ε_onset`, or the total
 //!   strain without an onset), averaged per cell; cells with `f >= band_fraction · max f` enter an
 //!   `f`-weighted principal-axis fit of their centres; the angle of the major axis with the
@@ -14,17 +19,34 @@ use crate::output::deviatoric_strain;
 use crate::solver::Fem;
 use serde::{Deserialize, Serialize};
 
+/// The onset rule (see the module documentation).
+#[derive(Clone, Copy, Debug)]
+pub struct OnsetRule {
+    /// CoV of the window's Δεq above which a window counts.
+    pub cov: f64,
+    /// Consecutive windows needed.
+    pub persist: usize,
+    /// Smallest axial strain of a window (–; 0: every increment).
+    pub window: f64,
+}
+
 /// Onset detector state (checkpointed).
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 pub struct Tracker {
     streak: usize,
+    /// Gauss-point strains and the sample's axial strain where the current window started
+    /// (empty before the first increment).
+    window_strain: Vec<[f64; 3]>,
+    window_axial: f64,
+    /// Δ strain of the window that confirmed the onset.
+    confirming_window: Vec<[f64; 3]>,
     candidate_strain: Vec<[f64; 3]>,
     candidate_axial: f64,
     candidate_increment: usize,
     pub onset_axial: Option<f64>,
     pub onset_increment: Option<usize>,
     pub onset_strain: Vec<[f64; 3]>,
-    /// Mean `Fa` of the Gauss points whose `Δεq` in the onset increment is at least half the
+    /// Mean `Fa` of the Gauss points whose `Δεq` in the window that confirmed the onset is at least half the
     /// largest, and of the others, when the onset was confirmed (before the band has gone past
     /// its peak; compare `fa_inside_band` at the end).
     #[serde(default)]
@@ -106,42 +128,65 @@ pub fn cov_deq(dstrain: &[[f64; 3]]) -> f64 {
 }
 
 impl Tracker {
-    /// Feed one converged increment; returns true when the onset has just been confirmed.
-    #[allow(clippy::too_many_arguments)]
+    /// Feed one converged increment: the Gauss-point strains before and after it and the
+    /// sample's axial strain before and after. Returns the CoV of the window it closed (`None`
+    /// while a window is open or after the onset) and whether the onset has just been confirmed.
     pub fn feed(
         &mut self,
-        cov: f64,
-        strain_before: &[[f64; 3]],
+        before: &[[f64; 3]],
+        after: &[[f64; 3]],
+        axial_before: f64,
         axial_after: f64,
         increment: usize,
-        threshold: f64,
-        persist: usize,
-    ) -> bool {
+        rule: OnsetRule,
+    ) -> (Option<f64>, bool) {
         if self.onset_axial.is_some() {
-            return false;
+            return (None, false);
         }
-        if cov > threshold {
+        if self.window_strain.len() != before.len() {
+            self.window_strain = before.to_vec();
+            self.window_axial = axial_before;
+        }
+        // whole increments: the window closes with the first one that reaches its length
+        if axial_after - self.window_axial < rule.window * (1.0 - 1e-9) {
+            return (None, false);
+        }
+        let d: Vec<[f64; 3]> = after
+            .iter()
+            .zip(&self.window_strain)
+            .map(|(a, b)| [a[0] - b[0], a[1] - b[1], a[2] - b[2]])
+            .collect();
+        let cov = cov_deq(&d);
+        let start = std::mem::replace(&mut self.window_strain, after.to_vec());
+        self.window_axial = axial_after;
+        if cov > rule.cov {
             if self.streak == 0 {
-                self.candidate_strain = strain_before.to_vec();
+                self.candidate_strain = start;
                 self.candidate_axial = axial_after;
                 self.candidate_increment = increment;
             }
             self.streak += 1;
-            if self.streak >= persist.max(1) {
+            if self.streak >= rule.persist.max(1) {
                 self.onset_axial = Some(self.candidate_axial);
                 self.onset_increment = Some(self.candidate_increment);
                 self.onset_strain = std::mem::take(&mut self.candidate_strain);
-                return true;
+                self.confirming_window = d;
+                return (Some(cov), true);
             }
         } else {
             self.streak = 0;
         }
-        false
+        (Some(cov), false)
     }
 
-    /// Record `fa_at_onset` from the onset increment's strain increments and every point's `Fa`.
-    pub fn record_fa_at_onset(&mut self, dstrain: &[[f64; 3]], fa: &[f64]) {
-        let d: Vec<f64> = dstrain.iter().map(deviatoric_strain).collect();
+    /// Record `fa_at_onset` from the strain of the window that confirmed the onset and every
+    /// point's `Fa`.
+    pub fn record_fa_at_onset(&mut self, fa: &[f64]) {
+        let d: Vec<f64> = self
+            .confirming_window
+            .iter()
+            .map(deviatoric_strain)
+            .collect();
         let max = d.iter().copied().fold(0.0f64, f64::max);
         let (mut si, mut ni, mut so, mut no) = (0.0, 0usize, 0.0, 0usize);
         for (x, f) in d.iter().zip(fa) {

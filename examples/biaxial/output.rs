@@ -36,6 +36,10 @@ pub struct Row {
     pub residual: f64,
     /// Coefficient of variation of the incremental `εq` over the Gauss points.
     pub cov_deq: f64,
+    /// The same for the `εq` accumulated over the onset window this increment closed
+    /// (`[analysis] localization_window`; NaN while the window is open or after the onset).
+    #[serde(default = "nan")]
+    pub cov_deq_window: f64,
     /// Wall time of the increment and the part spent in the plugin (s).
     pub wall_s: f64,
     pub material_s: f64,
@@ -59,7 +63,7 @@ fn nan() -> f64 {
     f64::NAN
 }
 
-pub const CSV_HEADER: &str = "increment,axial_strain,deviatoric_stress_Pa,mean_stress_Pa,volumetric_strain,platen_force_N_per_m,bottom_force_N_per_m,mean_gp_axial_stress_Pa,mean_gp_lateral_stress_Pa,iterations,cutbacks,dem_steps,residual,cov_deq,wall_s,material_s,ellipticity_lost_fraction,ellipticity_median_ratio,ellipticity_band_inclination_deg,residual_history";
+pub const CSV_HEADER: &str = "increment,axial_strain,deviatoric_stress_Pa,mean_stress_Pa,volumetric_strain,platen_force_N_per_m,bottom_force_N_per_m,mean_gp_axial_stress_Pa,mean_gp_lateral_stress_Pa,iterations,cutbacks,dem_steps,residual,cov_deq,cov_deq_window,wall_s,material_s,ellipticity_lost_fraction,ellipticity_median_ratio,ellipticity_band_inclination_deg,residual_history";
 
 /// Write the whole curve (rewritten after every increment: a few hundred lines at most).
 pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
@@ -68,7 +72,7 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
     for r in rows {
         let _ = writeln!(
             s,
-            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:.6},{:.6},{},{},{},{}",
+            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:e},{:.6},{:.6},{},{},{},{}",
             r.increment,
             r.axial_strain,
             r.deviatoric_stress,
@@ -83,6 +87,7 @@ pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
             r.dem_steps,
             r.residual,
             r.cov_deq,
+            r.cov_deq_window,
             r.wall_s,
             r.material_s,
             r.ellipticity_lost_fraction,

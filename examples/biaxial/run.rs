@@ -128,6 +128,7 @@ impl Ctx<'_> {
                 .and_then(|r| r.residuals.last().copied())
                 .unwrap_or_else(|| s.committed_residual()),
             cov_deq: inc.map_or(0.0, |r| analysis::cov_deq(&r.dstrain)),
+            cov_deq_window: f64::NAN,
             wall_s: wall,
             material_s: inc.map_or(0.0, |r| r.material_s),
             ellipticity_lost_fraction: f64::NAN,
@@ -407,6 +408,7 @@ pub fn run_with(
             }
         }
         let before = solver.state.strain.clone();
+        let axial_before = solver.state.axial_strain;
         let t0 = Instant::now();
         let res = match solver.step(target) {
             Ok(r) => r,
@@ -434,14 +436,19 @@ pub fn run_with(
             solver.material_time += dt;
         }
         histories.push(res.residuals.clone());
-        let confirmed = tracker.feed(
-            row.cov_deq,
+        let (window_cov, confirmed) = tracker.feed(
             &before,
+            &solver.state.strain,
+            axial_before,
             solver.state.axial_strain,
             solver.state.increments,
-            scene.analysis.localization_cov,
-            scene.analysis.localization_persist,
+            analysis::OnsetRule {
+                cov: scene.analysis.localization_cov,
+                persist: scene.analysis.localization_persist,
+                window: scene.analysis.localization_window,
+            },
         );
+        row.cov_deq_window = window_cov.unwrap_or(f64::NAN);
         rows.push(row);
         // every point's Fa after this increment (the band history, and the onset's Fa)
         let fa_now: Option<Vec<f64>> = match ctx.fa {
@@ -469,7 +476,7 @@ pub fn run_with(
         ));
         if confirmed {
             if let Some(fa) = &fa_now {
-                tracker.record_fa_at_onset(&res.dstrain, fa);
+                tracker.record_fa_at_onset(fa);
             }
             if scene.output.pictures {
                 ctx.contours(&solver, "onset", &[])?;
@@ -667,6 +674,7 @@ pub fn run_with(
         "branch_switch_eigenvalue_ratio": solver.state.branch_switch_eigen_ratio,
     });
     summary["fa_band_history"] = fa_history;
+    summary["localization_window"] = json!(scene.analysis.localization_window);
     output::write_atomic(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&summary).unwrap().as_bytes(),

@@ -226,9 +226,13 @@ pub struct AnalysisScene {
     /// of the incremental deviatoric strain Δεq over the Gauss points exceeds this value …
     #[serde(default = "default_loc_thr")]
     pub localization_cov: f64,
-    /// … for this many consecutive increments (the onset is the first of them).
+    /// … for this many consecutive windows (the onset is the first of them) …
     #[serde(default = "default_persist")]
     pub localization_persist: usize,
+    /// … the CoV being taken of the Δεq accumulated over windows of at least this much axial
+    /// strain (whole increments; 0: every increment is a window).
+    #[serde(default = "default_loc_window")]
+    pub localization_window: f64,
     /// Band fit: cells whose εq accumulated since the onset is at least this fraction of the
     /// maximum enter a weighted principal-axis fit.
     #[serde(default = "default_band_frac")]
@@ -236,6 +240,9 @@ pub struct AnalysisScene {
 }
 fn default_loc_thr() -> f64 {
     0.5
+}
+fn default_loc_window() -> f64 {
+    1e-3
 }
 fn default_persist() -> usize {
     2

@@ -548,6 +548,9 @@ fn cmd_rve(
     finish(common, &summary)
 }
 
+/// Segments of the timed part of `grainmat bench` (see `best_segment_steps_per_s`).
+const BENCH_SEGMENTS: u64 = 10;
+
 fn cmd_bench(
     particles: usize,
     packing: Option<&Path>,
@@ -583,16 +586,32 @@ fn cmd_bench(
         let contacts_before = a.contact_count();
         let rebuilds_before = a.rebuilds;
         let pb = bar(common.quiet, steps, "bench");
+        // The timed steps in BENCH_SEGMENTS equal segments, each timed on its own: on a shared
+        // machine the best segment is the rate least disturbed by other jobs.
         let t = Instant::now();
-        for k in 0..steps {
-            h = rate * h;
-            a.step(&h)?;
-            if k % 1000 == 0 {
-                pb.set_position(k);
+        let mut segment_rates = Vec::with_capacity(BENCH_SEGMENTS as usize);
+        let (mut k, mut seg_start, mut seg_t) = (0, 0, Instant::now());
+        for seg in 1..=BENCH_SEGMENTS {
+            let end = steps * seg / BENCH_SEGMENTS;
+            while k < end {
+                h = rate * h;
+                a.step(&h)?;
+                if k % 1000 == 0 {
+                    pb.set_position(k);
+                }
+                k += 1;
             }
+            let dt = seg_t.elapsed().as_secs_f64();
+            if end > seg_start && dt > 0.0 {
+                segment_rates.push((end - seg_start) as f64 / dt);
+            }
+            (seg_start, seg_t) = (end, Instant::now());
         }
         let wall = t.elapsed().as_secs_f64();
         pb.finish_and_clear();
+        segment_rates.sort_by(f64::total_cmp);
+        let best_segment = segment_rates.last().copied();
+        let median_segment = segment_rates.get(segment_rates.len() / 2).copied();
         let n = a.particles.len();
         let mut summary = json!({
             "particles": n,
@@ -601,6 +620,9 @@ fn cmd_bench(
             "wall_s": wall,
             "steps_per_s": steps as f64 / wall,
             "particle_steps_per_s": (steps as f64 * n as f64) / wall,
+            "segments": segment_rates.len(),
+            "best_segment_steps_per_s": best_segment,
+            "median_segment_steps_per_s": median_segment,
             "contacts": a.contact_count(),
             "contacts_at_start": contacts_before,
             "verlet_pairs": a.pair_count(),
