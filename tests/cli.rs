@@ -196,5 +196,8 @@ fn bench_reports_throughput_as_json() {
     let median = b["median_segment_steps_per_s"].as_f64().unwrap();
     let overall = b["steps_per_s"].as_f64().unwrap();
     assert!(best >= median && median > 0.0, "{b}");
-    assert!(best >= 0.99 * overall, "best segment {best} vs overall {overall}");
+    assert!(
+        best >= 0.99 * overall,
+        "best segment {best} vs overall {overall}"
+    );
 }

@@ -241,9 +241,40 @@ fn quick_multiscale_physics_and_resume() {
 fn quick_multiscale_dense_sand_response() {
     let text = set(&preset("quick"), "save_every", "100");
     let sc = scene::Scene::from_toml(&text).unwrap();
-    let r = run::run(&text, &opts("dem-sand")).unwrap();
+    let o = opts("dem-sand");
+    let r = run::run(&text, &o).unwrap();
     assert_eq!(r.summary["status"], "completed");
     let p0 = sc.boundary.confining_pressure;
+
+    // the snapshot at the paper's stopping point (0.5 %, the default): taken once, at the first
+    // increment that reached it, with the spread of the fields it drew
+    let snaps = r.summary["snapshots"].as_array().unwrap();
+    assert_eq!(snaps.len(), 1, "{snaps:?}");
+    let s0 = &snaps[0];
+    assert_eq!(s0["target"], 0.005);
+    let first = r
+        .rows
+        .iter()
+        .find(|w| w.axial_strain >= 0.005 * (1.0 - 1e-9))
+        .unwrap();
+    assert_eq!(s0["axial_strain"].as_f64(), Some(first.axial_strain));
+    for field in ["eps_q", "fa"] {
+        let g = |k: &str| s0[field][k].as_f64().unwrap();
+        assert!(
+            g("min") <= g("mean") && g("mean") <= g("max") && g("min") > 0.0 && g("cov") >= 0.0,
+            "{field}: {s0}"
+        );
+    }
+    // εq = |εxx − εyy| (no shear): the axial shortening εa plus a lateral strain that is
+    // small against it this early (units and field check)
+    let eq_mean = s0["eps_q"]["mean"].as_f64().unwrap();
+    assert!(
+        (0.5 * first.axial_strain..3.0 * first.axial_strain).contains(&eq_mean),
+        "{s0}"
+    );
+    for f in ["eps_q_at_0.50pct.png", "fa_at_0.50pct.png"] {
+        assert!(o.out.join(f).exists(), "{f} missing");
+    }
     let qmax = r
         .rows
         .iter()

@@ -600,6 +600,52 @@ fn branch_switch_needs_the_ellipticity_probe() {
     assert!(scene::Scene::from_toml(&mode).is_err());
 }
 
+#[test]
+fn snapshot_and_onset_window_settings_are_validated() {
+    let base = preset("quick");
+    let with = |extra: &str| set(&base, "save_every", &format!("2\n{extra}"));
+    let sc = scene::Scene::from_toml(&with("snapshots = [0.002, 0.005]")).unwrap();
+    assert_eq!(sc.output.snapshots, vec![0.002, 0.005]);
+    // the default: the paper's stopping point
+    assert_eq!(
+        scene::Scene::from_toml(&base).unwrap().output.snapshots,
+        vec![0.005]
+    );
+    for bad in [
+        "snapshots = [0.005, -0.001]",
+        "snapshots = [0.0]",
+        "snapshots = [nan]",
+    ] {
+        let e = scene::Scene::from_toml(&with(bad)).unwrap_err();
+        assert!(e.contains("output.snapshots"), "{bad}: {e}");
+    }
+    let window = |w: &str| format!("{base}\n[analysis]\nlocalization_window = {w}\n");
+    assert_eq!(
+        scene::Scene::from_toml(&window("0.0"))
+            .unwrap()
+            .analysis
+            .localization_window,
+        0.0
+    );
+    for bad in ["-1e-3", "inf"] {
+        let e = scene::Scene::from_toml(&window(bad)).unwrap_err();
+        assert!(e.contains("localization_window"), "{bad}: {e}");
+    }
+    // the snapshot bookkeeping: due once, in order, each target once
+    let mut t = analysis::Tracker::default();
+    assert_eq!(t.due_snapshots(&[0.005, 0.002], 0.001), Vec::<f64>::new());
+    assert_eq!(t.due_snapshots(&[0.005, 0.002], 0.006), vec![0.002, 0.005]);
+    t.snapshots.push(analysis::Snapshot {
+        target: 0.002,
+        ..Default::default()
+    });
+    assert_eq!(t.due_snapshots(&[0.005, 0.002], 0.006), vec![0.005]);
+    assert_eq!(analysis::snapshot_tag(0.005), "at_0.50pct");
+    let sp = analysis::Spread::of(&[1.0, 2.0, 3.0]);
+    assert_eq!((sp.min, sp.mean, sp.max), (1.0, 2.0, 3.0));
+    assert!((sp.cov - (2.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-15);
+}
+
 /// A branch-switching kick cannot change a unique solution: with a linear elastic law, the
 /// increment started from the critical mode converges to the same displacements as without it
 /// (to the iteration tolerance), and the kick is used once.

@@ -55,6 +55,71 @@ pub struct Tracker {
     /// the total εq (for the history of the final band, see [`band_history`]).
     #[serde(default)]
     pub history: Vec<(f64, Vec<f64>, Vec<f64>)>,
+    /// The fields at the `[output] snapshots` axial strains taken so far.
+    #[serde(default)]
+    pub snapshots: Vec<Snapshot>,
+}
+
+/// Spread of a Gauss-point field: minimum, mean, maximum and coefficient of variation
+/// (population std / mean; 0 for a zero mean).
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Spread {
+    pub min: f64,
+    pub mean: f64,
+    pub max: f64,
+    pub cov: f64,
+}
+
+impl Spread {
+    pub fn of(v: &[f64]) -> Spread {
+        let n = v.len().max(1) as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
+        Spread {
+            min: v.iter().copied().fold(f64::INFINITY, f64::min),
+            mean,
+            max: v.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            cov: if mean != 0.0 {
+                var.sqrt() / mean.abs()
+            } else {
+                0.0
+            },
+        }
+    }
+}
+
+/// The state at one of the `[output] snapshots` axial strains: the first converged increment
+/// that reached it.
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct Snapshot {
+    /// The requested axial strain and the one reached (–).
+    pub target: f64,
+    pub axial_strain: f64,
+    /// Total deviatoric strain `εq` (Eq. 8) over the Gauss points.
+    pub eps_q: Spread,
+    /// `Fa` over the Gauss points (when the law reports it).
+    pub fa: Option<Spread>,
+    /// The pictures' file names (`eps_q_<tag>.png`, `fa_<tag>.png`).
+    pub tag: String,
+}
+
+impl Tracker {
+    /// The snapshot targets (of `targets`) first reached at axial strain `axial` and not yet
+    /// taken, in increasing order.
+    pub fn due_snapshots(&self, targets: &[f64], axial: f64) -> Vec<f64> {
+        let mut due: Vec<f64> = targets
+            .iter()
+            .copied()
+            .filter(|&t| axial >= t * (1.0 - 1e-9) && !self.snapshots.iter().any(|s| s.target == t))
+            .collect();
+        due.sort_by(f64::total_cmp);
+        due
+    }
+}
+
+/// File tag of the snapshot at axial strain `target`: `at_0.50pct` for 0.5 %.
+pub fn snapshot_tag(target: f64) -> String {
+    format!("at_{:.2}pct", 100.0 * target)
 }
 
 /// One row of the band history: means over the Gauss points of the final band's cells and over

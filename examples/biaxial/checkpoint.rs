@@ -9,7 +9,7 @@ use crate::solver::HostState;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"GMHOST03";
+const MAGIC: &[u8; 8] = b"GMHOST04";
 
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {

@@ -482,6 +482,20 @@ pub fn run_with(
                 ctx.contours(&solver, "onset", &[])?;
             }
         }
+        for t in tracker.due_snapshots(&scene.output.snapshots, solver.state.axial_strain) {
+            let eq: Vec<f64> = solver.state.strain.iter().map(deviatoric_strain).collect();
+            let snap = analysis::Snapshot {
+                target: t,
+                axial_strain: solver.state.axial_strain,
+                eps_q: analysis::Spread::of(&eq),
+                fa: fa_now.as_deref().map(analysis::Spread::of),
+                tag: analysis::snapshot_tag(t),
+            };
+            if scene.output.pictures {
+                ctx.contours(&solver, &snap.tag, &[])?;
+            }
+            tracker.snapshots.push(snap);
+        }
         output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
         let done = solver.state.axial_strain >= target * (1.0 - 1e-12);
         let stop_next = opts
@@ -674,6 +688,7 @@ pub fn run_with(
         "branch_switch_eigenvalue_ratio": solver.state.branch_switch_eigen_ratio,
     });
     summary["fa_band_history"] = fa_history;
+    summary["snapshots"] = json!(tracker.snapshots);
     summary["localization_window"] = json!(scene.analysis.localization_window);
     output::write_atomic(
         &out.join("summary.json"),

@@ -202,6 +202,14 @@ pub struct OutputScene {
     /// Probe strain of that measurement relative to each point's last increment (max norm).
     #[serde(default = "default_ellipticity_probe")]
     pub ellipticity_probe: f64,
+    /// Axial strains at which to draw the contours (`eps_q_at_0.50pct.png`, `fa_…`) and record
+    /// the spread of εq and `Fa` (summary `snapshots`), at the first converged increment that
+    /// reaches each; default the paper's stopping point, 0.5 %.
+    #[serde(default = "default_snapshots")]
+    pub snapshots: Vec<f64>,
+}
+fn default_snapshots() -> Vec<f64> {
+    vec![0.005]
 }
 fn default_save_every() -> usize {
     10
@@ -377,6 +385,23 @@ impl Scene {
         if !(pr > 0.0 && pr < 1.0) {
             return Err(format!(
                 "output.ellipticity_probe = {pr} must be in (0, 1) (keep the probes on the loading branch)"
+            ));
+        }
+        if let Some(t) = self
+            .output
+            .snapshots
+            .iter()
+            .find(|t| !(t.is_finite() && **t > 0.0))
+        {
+            return Err(format!(
+                "output.snapshots: {t} is not an axial strain > 0 (e.g. 0.005 for 0.5 %)"
+            ));
+        }
+        let al = &self.analysis;
+        if !(al.localization_window >= 0.0 && al.localization_window.is_finite()) {
+            return Err(format!(
+                "analysis.localization_window = {} must be >= 0 (axial strain; 0: every increment)",
+                al.localization_window
             ));
         }
         Ok(())
