@@ -64,6 +64,15 @@ j = [json.loads(open(f).read().strip().splitlines()[-1]) for f in sys.argv[2:]]
 print(eval(sys.argv[1]))' "$expr" "$@"
 }
 
+# Machine probe before each timed run (benches/machine/throughput_probe.c): clock and integer
+# throughput of this core right now; a drop in adds per cycle means a busy hyperthread sibling.
+probe_bin="$WORK/throughput_probe"
+if command -v cc >/dev/null && cc -O1 -o "$probe_bin" "$root/benches/machine/throughput_probe.c" 2>/dev/null; then
+  probe() { "$probe_bin"; }
+else
+  probe() { echo '{"imul_chain_ghz": null, "independent_adds_per_ns": null, "adds_per_cycle": null}'; }
+fi
+
 start_load="$(cut -d' ' -f1-3 /proc/loadavg)"
 for n in $SIZES; do
   dir="$WORK/n$n-seed$SEED-$STATE"
@@ -93,11 +102,13 @@ for n in $SIZES; do
 
   echo "== N=$n: grainmat bench, $warm + $k steps" >&2
   load_gm="$(cut -d' ' -f1 /proc/loadavg)"
+  probe_gm="$(probe)"
   /usr/bin/time -f '{"cpu_s": %U, "sys_s": %S, "elapsed_s": %e}' -o "$WORK/gm-$n.time.json" \
     nice -n "$NICE" "$GM" bench --packing "$dir/packing.json" --steps "$k" --strain-per-step "$sps" --threads 1 --json --quiet |
     tail -n 1 >"$WORK/gm-$n.json"
   echo "== N=$n: YADE, $warm + $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
   load_y="$(cut -d' ' -f1 /proc/loadavg)"
+  probe_y="$(probe)"
   run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps "$k" --warmup "$warm" \
     --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" \
     --profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt" \
@@ -108,12 +119,12 @@ for n in $SIZES; do
   python3 -c '
 import json, sys
 g = json.load(open(sys.argv[2])); g["process_time"] = json.load(open(sys.argv[5])); g["load1"] = float(sys.argv[6])
-g["pack_rebuilds"] = int(sys.argv[8])
-y = json.load(open(sys.argv[3])); y["load1"] = float(sys.argv[7])
+g["pack_rebuilds"] = int(sys.argv[8]); g["probe"] = json.loads(sys.argv[9])
+y = json.load(open(sys.argv[3])); y["load1"] = float(sys.argv[7]); y["probe"] = json.loads(sys.argv[10])
 p = json.loads(open(sys.argv[4]).read().strip().splitlines()[-1]) if sys.argv[4] else {}
 print(json.dumps({"n": int(sys.argv[1]), "pack": p, "grainmat": g, "yade": y}))' \
     "$n" "$WORK/gm-$n.json" "$WORK/yade-$n.json" "$( [[ -f $dir.pack.json ]] && echo "$dir.pack.json" )" \
-    "$WORK/gm-$n.time.json" "$load_gm" "$load_y" "$pack_rebuilds" >>"$runs"
+    "$WORK/gm-$n.time.json" "$load_gm" "$load_y" "$pack_rebuilds" "$probe_gm" "$probe_y" >>"$runs"
 done
 end_load="$(cut -d' ' -f1-3 /proc/loadavg)"
 

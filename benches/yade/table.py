@@ -23,6 +23,12 @@ def sig(x, digits=3):
     return f"{x:.{digits}g}"
 
 
+def apc(run):
+    """Adds per cycle of the machine probe taken before a run (benches/machine/throughput_probe.c)."""
+    x = (run.get("probe") or {}).get("adds_per_cycle")
+    return "–" if x is None else f"{x:.2f}"
+
+
 def kpa(x):
     return None if x is None else x / 1e3
 
@@ -60,10 +66,12 @@ def main():
     w("")
     w("Steps/s above are wall-clock rates of the timed loop. On a shared machine a process can get less than one")
     w("full core; the CPU-time rates below are less sensitive to that (grainmat's counts the whole process: loading,")
-    w("warm-up and timed steps, so it is a slight underestimate):")
+    w("warm-up and timed steps, so it is a slight underestimate). The probe (benches/machine/throughput_probe.c) runs")
+    w("8 independent integer add chains just before each timed run: about 4.5 adds per cycle with the core to itself,")
+    w("less when a hyperthread sibling is busy:")
     w("")
-    w("| discs | grainmat steps per CPU-s | YADE steps per CPU-s | grainmat / YADE (CPU) | YADE CPU / wall | load avg (1 min) at grainmat / YADE run |")
-    w("|---:|---:|---:|---:|---:|---:|")
+    w("| discs | grainmat steps per CPU-s | YADE steps per CPU-s | grainmat / YADE (CPU) | YADE CPU / wall | load avg (1 min) at grainmat / YADE run | probe adds per cycle before grainmat / YADE run |")
+    w("|---:|---:|---:|---:|---:|---:|---:|")
     for r in runs:
         g, y = r["grainmat"], r["yade"]
         pt = g.get("process_time", {})
@@ -74,7 +82,8 @@ def main():
         ratio = f"{g_rate / y_rate:.1f}×" if g_rate else "–"
         w(
             f"| {r['n']} | {sig(g_rate)} | {sig(y_rate)} | {ratio} | {y['cpu_s'] / y['wall_s']:.2f} | "
-            f"{g.get('load1', '–')} / {y.get('load1', '–')} |"
+            f"{g.get('load1', '–')} / {y.get('load1', '–')} | "
+            f"{apc(g)} / {apc(y)} |"
         )
     w("")
     w("Each timed run is cut into equal segments timed on their own (same segments for both codes). Another job on")
