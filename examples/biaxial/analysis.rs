@@ -46,9 +46,9 @@ pub struct Tracker {
     pub onset_axial: Option<f64>,
     pub onset_increment: Option<usize>,
     pub onset_strain: Vec<[f64; 3]>,
-    /// Mean `Fa` of the Gauss points whose `Δεq` in the window that confirmed the onset is at least half the
-    /// largest, and of the others, when the onset was confirmed (before the band has gone past
-    /// its peak; compare `fa_inside_band` at the end).
+    /// Mean `Fa` of the Gauss points whose `Δεq` in the window that confirmed the onset is at
+    /// least half the largest, and of the others, when the onset was confirmed (before the band
+    /// has gone past its peak; compare `fa_inside_band` at the end).
     #[serde(default)]
     pub fa_at_onset: Option<(f64, f64)>,
     /// After every converged increment: the sample's axial strain, and per Gauss point `Fa` and
@@ -180,16 +180,15 @@ pub fn band_history(tracker: &Tracker, cells: &[bool]) -> Vec<BandHistoryRow> {
         .collect()
 }
 
-/// Coefficient of variation of the incremental εq over the Gauss points.
+/// Coefficient of variation of the incremental εq over the Gauss points (0 without strain).
 pub fn cov_deq(dstrain: &[[f64; 3]]) -> f64 {
     let v: Vec<f64> = dstrain.iter().map(deviatoric_strain).collect();
-    let n = v.len() as f64;
-    let mean = v.iter().sum::<f64>() / n;
-    if !(mean > 0.0) {
-        return 0.0;
+    let s = Spread::of(&v);
+    if s.mean > 0.0 {
+        s.cov
+    } else {
+        0.0
     }
-    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n;
-    var.sqrt() / mean
 }
 
 impl Tracker {
