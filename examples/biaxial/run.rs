@@ -458,11 +458,12 @@ pub fn run_with(
             }
             None => None,
         };
+        // every point's total εq after this increment (the band history and the snapshots)
+        let eq_now: Vec<f64> = solver.state.strain.iter().map(deviatoric_strain).collect();
         if let Some(fa) = &fa_now {
-            let eq = solver.state.strain.iter().map(deviatoric_strain).collect();
             tracker
                 .history
-                .push((solver.state.axial_strain, fa.clone(), eq));
+                .push((solver.state.axial_strain, fa.clone(), eq_now.clone()));
         }
         pb.set_position((1000.0 * solver.state.axial_strain / target) as u64);
         pb.set_message(format!(
@@ -483,11 +484,10 @@ pub fn run_with(
             }
         }
         for t in tracker.due_snapshots(&scene.output.snapshots, solver.state.axial_strain) {
-            let eq: Vec<f64> = solver.state.strain.iter().map(deviatoric_strain).collect();
             let snap = analysis::Snapshot {
                 target: t,
                 axial_strain: solver.state.axial_strain,
-                eps_q: analysis::Spread::of(&eq),
+                eps_q: analysis::Spread::of(&eq_now),
                 fa: fa_now.as_deref().map(analysis::Spread::of),
                 tag: analysis::snapshot_tag(t),
             };
