@@ -197,6 +197,31 @@ fn quick_multiscale_physics_and_resume() {
     );
     assert!(o.out.join("fa_history.png").exists());
     assert!(r.summary["fa_band_history"]["at_axial_strain"].is_number());
+    // the band selection: the last increment's field is the final one (r = 1), so the final
+    // pattern is fixed at the latest from there; every r is a correlation
+    let sel = std::fs::read_to_string(o.out.join("band_selection.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = sel
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert!(
+        !rows.is_empty() && rows.len() <= r.state.increments,
+        "{sel}"
+    );
+    assert!(rows.iter().all(|w| (-1.0..=1.0).contains(&w[1])), "{sel}");
+    let lastrow = rows.last().unwrap();
+    assert_eq!(lastrow[0], r.state.axial_strain);
+    assert!((lastrow[1] - 1.0).abs() < 1e-12, "{sel}");
+    let fixed = r.summary["band_selection"]["pattern_fixed_from_axial_strain"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        fixed <= r.state.axial_strain && fixed > 0.0,
+        "{}",
+        r.summary["band_selection"]
+    );
+    assert!(o.out.join("band_selection.png").exists());
     let vtu = std::fs::read_to_string(o.out.join("biaxial_00004.vtu")).unwrap();
     for field in [
         "displacement",

@@ -646,6 +646,54 @@ fn snapshot_and_onset_window_settings_are_validated() {
     assert!((sp.cov - (2.0f64 / 3.0).sqrt() / 2.0).abs() < 1e-15);
 }
 
+/// The band-selection measure: the correlation is scale- and offset-free (a pattern of
+/// 1e-6 contrast on a large mean correlates fully with the same pattern at full contrast),
+/// changes sign with the pattern, is undefined for a uniform field, and the "fixed from" strain
+/// is where the correlation last climbs above the threshold for good.
+#[test]
+fn band_selection_measures_when_the_final_pattern_appears() {
+    let band = [0.0, 1.0, 3.0, 1.0, 0.0, 0.0, 2.0, 0.5];
+    let faint: Vec<f64> = band.iter().map(|b| 7e-3 * (1.0 + 1e-6 * b)).collect();
+    let r = analysis::correlation(&faint, &band).unwrap();
+    assert!((r - 1.0).abs() < 1e-6, "{r}");
+    let mirrored: Vec<f64> = band.iter().map(|b| 5.0 - b).collect();
+    assert!((analysis::correlation(&mirrored, &band).unwrap() + 1.0).abs() < 1e-12);
+    assert_eq!(analysis::correlation(&[2.0; 8], &band), None);
+    assert_eq!(analysis::correlation(&band[..4], &band), None);
+    // an unrelated pattern: orthogonal to the band's deviation from its mean
+    let mean = band.iter().sum::<f64>() / 8.0;
+    let dev: Vec<f64> = band.iter().map(|b| b - mean).collect();
+    let mut other = [1.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0, -1.0];
+    let proj = other.iter().zip(&dev).map(|(o, d)| o * d).sum::<f64>()
+        / dev.iter().map(|d| d * d).sum::<f64>();
+    for (o, d) in other.iter_mut().zip(&dev) {
+        *o -= proj * d;
+    }
+    assert!(analysis::correlation(&other, &band).unwrap().abs() < 1e-12);
+
+    // a history: noise, then the band's pattern from 0.3 % on, one dip at 0.4 %
+    let mut t = analysis::Tracker::default();
+    let hist: [(f64, &[f64]); 5] = [
+        (0.001, &other),
+        (0.002, &mirrored),
+        (0.003, &faint),
+        (0.004, &other),
+        (0.005, &faint),
+    ];
+    for (a, eq) in hist {
+        t.history.push((a, vec![0.0; 8], eq.to_vec()));
+    }
+    t.history.push((0.006, vec![0.0; 8], vec![1.0; 8])); // uniform: left out
+    let rows = analysis::pattern_correlation(&t, &band);
+    assert_eq!(rows.len(), 5);
+    assert!(rows[1].1 < -0.99 && rows[2].1 > 0.99 && rows[3].1.abs() < 1e-12);
+    let th = analysis::PATTERN_THRESHOLD;
+    assert_eq!(analysis::pattern_fixed_from(&rows, th), Some(0.005));
+    assert_eq!(analysis::pattern_fixed_from(&rows[..4], th), None);
+    assert_eq!(analysis::pattern_fixed_from(&rows[..3], th), Some(0.003));
+    assert_eq!(analysis::pattern_fixed_from(&[], th), None);
+}
+
 /// A branch-switching kick cannot change a unique solution: with a linear elastic law, the
 /// increment started from the critical mode converges to the same displacements as without it
 /// (to the iteration tolerance), and the kick is used once.

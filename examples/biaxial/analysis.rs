@@ -122,6 +122,54 @@ pub fn snapshot_tag(target: f64) -> String {
     format!("at_{:.2}pct", 100.0 * target)
 }
 
+/// Pearson correlation of two Gauss-point fields (–, in [−1, 1]); `None` when either is constant
+/// (or the lengths differ), since a pattern is then undefined. Scale-free: a field whose spread is
+/// 1e-5 of its mean correlates as well as one with a strong contrast.
+pub fn correlation(a: &[f64], b: &[f64]) -> Option<f64> {
+    if a.len() != b.len() || a.is_empty() {
+        return None;
+    }
+    let n = a.len() as f64;
+    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        let (dx, dy) = (x - ma, y - mb);
+        sab += dx * dy;
+        saa += dx * dx;
+        sbb += dy * dy;
+    }
+    (saa > 0.0 && sbb > 0.0).then(|| (sab / (saa * sbb).sqrt()).clamp(-1.0, 1.0))
+}
+
+/// Correlation with the final εq field above which the final pattern counts as selected (–).
+pub const PATTERN_THRESHOLD: f64 = 0.5;
+
+/// How early the final strain pattern was selected: after every converged increment of the
+/// history, the correlation of the total εq field over the Gauss points with the final one
+/// (`(axial strain, r)`; increments where either field is uniform are left out).
+pub fn pattern_correlation(tracker: &Tracker, final_eq: &[f64]) -> Vec<(f64, f64)> {
+    tracker
+        .history
+        .iter()
+        .filter_map(|(a, _, eq)| correlation(eq, final_eq).map(|r| (*a, r)))
+        .collect()
+}
+
+/// The axial strain from which the correlation `rows` (of [`pattern_correlation`]) stays at or
+/// above `threshold` to the end of the run: where the final pattern's place is fixed. `None` if
+/// the last row is below it (or there are none).
+pub fn pattern_fixed_from(rows: &[(f64, f64)], threshold: f64) -> Option<f64> {
+    let mut from = None;
+    for &(a, r) in rows.iter().rev() {
+        if r >= threshold {
+            from = Some(a);
+        } else {
+            break;
+        }
+    }
+    from
+}
+
 /// One row of the band history: means over the Gauss points of the final band's cells and over
 /// the others.
 #[derive(Clone, Copy, Debug)]

@@ -91,6 +91,63 @@ pub fn band_history(path: &Path, h: &[crate::analysis::BandHistoryRow]) -> Resul
     )
 }
 
+/// The correlation of each increment's εq field with the final one against the axial strain,
+/// with the selection threshold ([`crate::analysis::PATTERN_THRESHOLD`]) as a grey line and the
+/// axial strains of the peak and of the localization onset (when known) as vertical lines.
+pub fn band_selection(
+    path: &Path,
+    rows: &[(f64, f64)],
+    peak: Option<f64>,
+    onset: Option<f64>,
+) -> Result<(), String> {
+    let pts: Vec<(f64, f64)> = rows.iter().map(|&(a, r)| (100.0 * a, r)).collect();
+    let (a0, a1) = (
+        pts.first().map_or(0.0, |p| p.0),
+        pts.last().map_or(1.0, |p| p.0),
+    );
+    let lo = pts.iter().map(|p| p.1).fold(0.0, f64::min);
+    let t = crate::analysis::PATTERN_THRESHOLD;
+    let line = [(a0, t), (a1, t)];
+    let vertical =
+        |a: Option<f64>| a.map_or(Vec::new(), |a| vec![(100.0 * a, lo), (100.0 * a, 1.0)]);
+    let (peak, onset) = (vertical(peak), vertical(onset));
+    let series = [
+        Series {
+            pts: &pts,
+            colour: RED,
+            label: "r",
+        },
+        Series {
+            pts: &line,
+            colour: GREY,
+            label: "threshold",
+        },
+        Series {
+            pts: &peak,
+            colour: BLACK,
+            label: "peak",
+        },
+        Series {
+            pts: &onset,
+            colour: BLUE,
+            label: "onset",
+        },
+    ];
+    let mut c = Canvas::new(900, 450);
+    plot::chart(
+        &mut c,
+        0.0,
+        0.0,
+        900.0,
+        450.0,
+        "r of each eps_q field with the final one",
+        "axial strain (%)",
+        "r",
+        &series,
+    );
+    c.save(path)
+}
+
 /// Two charts against the axial strain (%) on one 900×700 picture: `(title, y label, series)`
 /// on top (400 px) and below (300 px).
 fn two_panels(

@@ -595,6 +595,45 @@ pub fn run_with(
             figures::band_history(&out.join("fa_history.png"), &history)?;
         }
     }
+    // How early the final strain pattern was selected: the correlation of every increment's εq
+    // field with the final one, and where it stays above PATTERN_THRESHOLD.
+    let final_eq: Vec<f64> = st.strain.iter().map(deviatoric_strain).collect();
+    let selection = analysis::pattern_correlation(&tracker, &final_eq);
+    let mut band_selection = serde_json::Value::Null;
+    if !selection.is_empty() {
+        let mut csv = String::from("axial_strain,eps_q_correlation_with_final\n");
+        for (a, r) in &selection {
+            csv.push_str(&format!("{a:e},{r:e}\n"));
+        }
+        output::write_atomic(&out.join("band_selection.csv"), csv.as_bytes())
+            .map_err(|e| e.to_string())?;
+        let at = |strain: f64| {
+            selection
+                .iter()
+                .find(|(a, _)| *a >= strain * (1.0 - 1e-9))
+                .map(|&(_, r)| r)
+        };
+        let snaps: Vec<serde_json::Value> = tracker
+            .snapshots
+            .iter()
+            .map(|s| json!({"target": s.target, "axial_strain": s.axial_strain, "r": at(s.axial_strain)}))
+            .collect();
+        band_selection = json!({
+            "threshold": analysis::PATTERN_THRESHOLD,
+            "pattern_fixed_from_axial_strain":
+                analysis::pattern_fixed_from(&selection, analysis::PATTERN_THRESHOLD),
+            "r_at_snapshots": snaps,
+            "r_at_onset": tracker.onset_axial.and_then(at),
+        });
+        if scene.output.pictures {
+            figures::band_selection(
+                &out.join("band_selection.png"),
+                &selection,
+                (peak_q > f64::MIN).then_some(peak_e),
+                tracker.onset_axial,
+            )?;
+        }
+    }
     let mut networks = serde_json::Value::Null;
     if scene.output.pictures {
         figures::load_curve(
@@ -689,6 +728,7 @@ pub fn run_with(
     });
     summary["fa_band_history"] = fa_history;
     summary["snapshots"] = json!(tracker.snapshots);
+    summary["band_selection"] = band_selection;
     summary["localization_window"] = json!(scene.analysis.localization_window);
     output::write_atomic(
         &out.join("summary.json"),
