@@ -159,15 +159,11 @@ pub fn pattern_correlation(tracker: &Tracker, final_eq: &[f64]) -> Vec<(f64, f64
 /// above `threshold` to the end of the run: where the final pattern's place is fixed. `None` if
 /// the last row is below it (or there are none).
 pub fn pattern_fixed_from(rows: &[(f64, f64)], threshold: f64) -> Option<f64> {
-    let mut from = None;
-    for &(a, r) in rows.iter().rev() {
-        if r >= threshold {
-            from = Some(a);
-        } else {
-            break;
-        }
-    }
-    from
+    rows.iter()
+        .rev()
+        .take_while(|(_, r)| *r >= threshold)
+        .last()
+        .map(|(a, _)| *a)
 }
 
 /// One row of the band history: means over the Gauss points of the final band's cells and over
