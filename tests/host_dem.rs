@@ -16,6 +16,17 @@ fn quick(axial: &str) -> String {
 }
 
 /// Mirror of Gauss point `k` about the vertical centre line.
+/// A CSV file with one header line and numeric rows: its text (for messages) and the rows.
+fn numeric_csv(path: &std::path::Path) -> (String, Vec<Vec<f64>>) {
+    let text = std::fs::read_to_string(path).unwrap();
+    let rows = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    (text, rows)
+}
+
 fn mirror_gp(m: &mesh::Mesh, k: usize) -> usize {
     let (e, g) = (k / 4, k % 4);
     let (i, j) = (e % m.nx, e / m.nx);
@@ -167,15 +178,9 @@ fn quick_multiscale_physics_and_resume() {
     }
     // the band history: one row per increment; at the end the final band's cells carry more
     // deviatoric strain than the rest and the two Fa means bracket the sample's mean
-    let hist = std::fs::read_to_string(o.out.join("fa_history.csv")).unwrap();
-    let last: Vec<f64> = hist
-        .lines()
-        .last()
-        .unwrap()
-        .split(',')
-        .map(|x| x.parse().unwrap())
-        .collect();
-    assert_eq!(hist.lines().count(), 1 + r.state.increments, "{hist}");
+    let (hist, hist_rows) = numeric_csv(&o.out.join("fa_history.csv"));
+    let last = hist_rows.last().unwrap();
+    assert_eq!(hist_rows.len(), r.state.increments, "{hist}");
     assert_eq!(last[0], r.state.axial_strain);
     assert!(
         last[3] > last[4],
@@ -199,12 +204,7 @@ fn quick_multiscale_physics_and_resume() {
     assert!(r.summary["fa_band_history"]["at_axial_strain"].is_number());
     // the band selection: the last increment's field is the final one (r = 1), so the final
     // pattern is fixed at the latest from there; every r is a correlation
-    let sel = std::fs::read_to_string(o.out.join("band_selection.csv")).unwrap();
-    let rows: Vec<Vec<f64>> = sel
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
-        .collect();
+    let (sel, rows) = numeric_csv(&o.out.join("band_selection.csv"));
     assert!(
         !rows.is_empty() && rows.len() <= r.state.increments,
         "{sel}"

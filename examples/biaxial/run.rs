@@ -596,7 +596,7 @@ pub fn run_with(
         }
     }
     // How early the final strain pattern was selected: the correlation of every increment's εq
-    // field with the final one, and where it stays above PATTERN_THRESHOLD.
+    // field with the final one, and from where it stays at or above PATTERN_THRESHOLD.
     let final_eq: Vec<f64> = st.strain.iter().map(deviatoric_strain).collect();
     let selection = analysis::pattern_correlation(&tracker, &final_eq);
     let mut band_selection = serde_json::Value::Null;
