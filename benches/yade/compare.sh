@@ -15,10 +15,11 @@
 #        grainmat bench --packing DIR/packing.json --steps K --strain-per-step S --threads 1 --json
 #        yade -j1 -n -x benches/yade/yade_rve.py --csv DIR/packing.csv --steps K --warmup K/10 ...
 #   4. a YADE profile (O.timingEnabled, yade.timing.stats()) over PROFILE_STEPS extra steps
-# then writes the markdown table to benches/yade/results.md and prints it.
+# then writes the markdown table to benches/yade/results/MACHINE-KIND.md (CPU model and vector
+# build, e.g. amd-epyc-avx2.md) and prints it.
 #
 # Environment knobs: SIZES, SEED (1), STATE (dense), MIN_WALL_S (10), TOTAL_STRAIN (0.005),
-# PROFILE_STEPS (2000), RESULTS (benches/yade/results.md), WORK (target/yade-bench: packings, raw JSON, logs, profiles),
+# PROFILE_STEPS (2000), RESULTS (benches/yade/results/MACHINE-KIND.md), WORK (target/yade-bench: packings, raw JSON, logs, profiles),
 # YADE (yade), VERLET_DIST (YADE verletDist in m; default half grainmat's skin),
 # GRAINMAT (a grainmat binary to use instead of building target/release/grainmat),
 # NICE (niceness of the timed runs, default -10 when run as root so that other jobs on a shared
@@ -41,7 +42,15 @@ if [[ -z "${NICE:-}" ]]; then
   if [[ "$(id -u)" == 0 ]]; then NICE=-10; else NICE=0; fi
 fi
 GM="${GRAINMAT:-$root/target/release/grainmat}"
-RESULTS="${RESULTS:-$here/results.md}"
+# One results file per kind of machine (CPU model and the widest vector build the kernels run),
+# so that a run on another machine does not overwrite the last one's table.
+machine_kind() {
+  local model isa
+  model="$(lscpu | sed -n 's/^Model name: *//p' | head -n1 | sed 's/([^)]*)//g')"
+  if grep -qw avx512f /proc/cpuinfo; then isa=avx512; elif grep -qw avx2 /proc/cpuinfo; then isa=avx2; else isa=baseline; fi
+  echo "$model $isa" | tr 'A-Z' 'a-z' | sed 's/[^a-z0-9]\+/-/g; s/^-//; s/-$//'
+}
+RESULTS="${RESULTS:-$here/results/$(machine_kind).md}"
 
 command -v "$YADE" >/dev/null || { echo "compare.sh: '$YADE' not found (apt-get install yade)" >&2; exit 1; }
 command -v python3 >/dev/null || { echo "compare.sh: python3 not found" >&2; exit 1; }
@@ -50,7 +59,7 @@ if [[ -z "${GRAINMAT:-}" ]]; then
   echo "== building grainmat (release)" >&2
   cargo build --release --quiet
 fi
-mkdir -p "$WORK"
+mkdir -p "$WORK" "$(dirname "$RESULTS")"
 runs="$WORK/runs.jsonl"
 : >"$runs"
 
@@ -150,3 +159,4 @@ for n in $SIZES; do
   fi
 done
 cat "$RESULTS"
+echo "== written to $RESULTS" >&2

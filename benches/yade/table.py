@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Turn the JSON lines written by compare.sh into the markdown results tables.
 
-Usage: table.py RUNS.jsonl MACHINE.md > results.md
+Usage: table.py RUNS.jsonl MACHINE.md > results/MACHINE-KIND.md
 
 RUNS.jsonl holds, per disc count, one line
 {"n": N, "pack": {...}, "grainmat": {...}, "yade": {...}} where "grainmat" is the JSON line
