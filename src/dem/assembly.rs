@@ -1025,9 +1025,10 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
     );
     // Running maxima of `|v'|²` and `|ω|` as bit patterns: for non-negative floats
     // (NaN included, above infinity) the integer order is the float order, and an
-    // integer maximum lets the loop vectorize. Exact whatever the order.
-    let mut v2_bits = 0u64;
-    let mut om_bits = 0u64;
+    // integer maximum lets the loop vectorize. Exact whatever the order. Signed, because
+    // the sign bit is clear and AVX2 has a signed 64-bit compare but no unsigned one.
+    let mut v2_bits = 0i64;
+    let mut om_bits = 0i64;
     for l in 0..n {
         let [mut fx, mut fy, mut tq, _] = sums[l];
         tq *= r[l];
@@ -1049,12 +1050,12 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
         hot[l] = HotDisc([xn, yn, vxn, vyn]);
         wr[l] = omn * r[l];
         let v2 = vxn * vxn + vyn * vyn;
-        v2_bits = v2_bits.max(v2.abs().to_bits());
-        om_bits = om_bits.max(omn.abs().to_bits());
+        v2_bits = v2_bits.max(v2.abs().to_bits() as i64);
+        om_bits = om_bits.max(omn.abs().to_bits() as i64);
     }
-    let inf = f64::INFINITY.to_bits();
+    let inf = f64::INFINITY.to_bits() as i64;
     if v2_bits < inf && om_bits < inf {
-        f64::from_bits(v2_bits)
+        f64::from_bits(v2_bits as u64)
     } else {
         f64::NAN
     }
@@ -1122,16 +1123,89 @@ fn zero_sums(sums: &mut [[f64; 4]]) {
     }
 }
 
-/// Sign of `v` (0 for 0), branch-free.
+/// Sign of `v` (`+0` for `±0` and NaN), branch-free: `1.0` masked by `v > 0` minus `1.0`
+/// masked by `v < 0`, so each lane is two compares, two ANDs and a subtraction (converting the
+/// compare results to floats, as `(v > 0) as i32 as f64` does, costs shuffles and conversions in
+/// the AVX2 build of the disc update). The same values as that form, bit for bit.
 #[inline(always)]
 fn sign(v: f64) -> f64 {
-    (v > 0.0) as i32 as f64 - (v < 0.0) as i32 as f64
+    let one = 1.0f64.to_bits();
+    let pos = f64::from_bits(one & ((v > 0.0) as u64).wrapping_neg());
+    let neg = f64::from_bits(one & ((v < 0.0) as u64).wrapping_neg());
+    pos - neg
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::error::ErrorKind;
+
+    #[test]
+    fn sign_is_the_float_of_the_two_compares() {
+        let values = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            f64::MIN_POSITIVE / 4.0,
+            -f64::MIN_POSITIVE / 4.0,
+            f64::MAX,
+            -f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            3.7e-12,
+            -2.5e8,
+        ];
+        for v in values {
+            let reference = (v > 0.0) as i32 as f64 - (v < 0.0) as i32 as f64;
+            assert_eq!(sign(v).to_bits(), reference.to_bits(), "sign({v})");
+        }
+    }
+
+    #[test]
+    fn disc_update_reports_the_largest_speed_and_flags_non_finite_motion() {
+        let coeffs = StepCoeffs {
+            m: [1.0, 0.0, 0.0, 1.0],
+            spin: 0.0,
+            alpha: 0.0,
+            dt: 1e-3,
+        };
+        let run = |vx: Vec<f64>, om: Vec<f64>| {
+            let n = vx.len();
+            let (mut x, mut y, mut vy) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            let (mut vx, mut om) = (vx, om);
+            let (r, inv_m, inv_i) = (vec![1e-3; n], vec![1.0; n], vec![1.0; n]);
+            let sums = vec![[0.0; 4]; n];
+            let (mut hot, mut wr) = (vec![HotDisc::default(); n], vec![0.0; n]);
+            advance_discs(
+                &coeffs,
+                DiscChunk {
+                    x: &mut x,
+                    y: &mut y,
+                    vx: &mut vx,
+                    vy: &mut vy,
+                    om: &mut om,
+                    r: &r,
+                    inv_m: &inv_m,
+                    inv_i: &inv_i,
+                    sums: &sums,
+                    hot: &mut hot,
+                    wr: &mut wr,
+                },
+            )
+        };
+        // Nine discs: the vector body and the remainder both take part.
+        let speeds = vec![0.5, -3.0, 1.0, 0.0, 2.0, -0.25, 1.5, -2.0, 0.1];
+        assert_eq!(run(speeds.clone(), vec![0.0; 9]), 9.0);
+        let mut bad = speeds.clone();
+        bad[8] = f64::NAN;
+        assert!(run(bad, vec![0.0; 9]).is_nan());
+        let mut spin = vec![0.0; 9];
+        spin[2] = f64::INFINITY;
+        assert!(run(speeds, spin).is_nan());
+    }
 
     fn small_rve() -> Assembly {
         let mut scene = crate::rve::RveScene::default();
