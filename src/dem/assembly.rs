@@ -25,8 +25,8 @@
 
 use super::cell::PeriodicCell;
 use super::contact::{
-    evaluate_chunk, pack_hot, padded_len, pair_state, shift_code, HotDisc, Kinematics, PairChunk,
-    PairForce, PairGroup, LANES,
+    evaluate_chunk, masked, pack_hot, padded_len, pair_state, shift_code, HotDisc, Kinematics,
+    PairChunk, PairForce, PairGroup, LANES,
 };
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
@@ -1129,10 +1129,7 @@ fn zero_sums(sums: &mut [[f64; 4]]) {
 /// the AVX2 build of the disc update). The same values as that form, bit for bit.
 #[inline(always)]
 fn sign(v: f64) -> f64 {
-    let one = 1.0f64.to_bits();
-    let pos = f64::from_bits(one & ((v > 0.0) as u64).wrapping_neg());
-    let neg = f64::from_bits(one & ((v < 0.0) as u64).wrapping_neg());
-    pos - neg
+    masked(1.0, v > 0.0) - masked(1.0, v < 0.0)
 }
 
 #[cfg(test)]

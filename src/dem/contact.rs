@@ -91,7 +91,7 @@ const D_MIN: f64 = 1e-300;
 
 /// `v` where `keep`, else `+0.0` (bit mask, no branch).
 #[inline(always)]
-fn masked(v: f64, keep: bool) -> f64 {
+pub(crate) fn masked(v: f64, keep: bool) -> f64 {
     f64::from_bits(v.to_bits() & (keep as u64).wrapping_neg())
 }
 
