@@ -7,18 +7,23 @@
 #   1. make (or reuse) a grainmat packing: grainmat pack --particles N --seed SEED --state STATE
 #      (packing.json for grainmat, packing.csv for YADE)
 #   2. calibrate: a short grainmat bench and a short YADE run on that packing give each code's
-#      rate; the timed step count K is chosen so that the faster code should run 1.5 x MIN_WALL_S
-#      seconds (the slower one then runs longer), rounded up to a multiple of 1000; the table
-#      flags a timed run that still came out shorter than MIN_WALL_S
-#   3. timed runs, same packing, same dt, same warm-up (K/10 steps, as grainmat bench does), same
-#      K timed steps, same axial strain per step (TOTAL_STRAIN spread over warm-up + K steps):
+#      rate; the timed step count K is chosen so that YADE's timed run takes about YADE_WALL_S
+#      seconds (and grainmat's at least 1.5 x MIN_WALL_S), rounded up to a multiple of 1000; the
+#      table flags a timed run that still came out shorter than MIN_WALL_S
+#   3. timed runs, interleaved: grainmat, YADE, grainmat, ..., YADE, grainmat (ROUNDS YADE runs,
+#      each between two grainmat runs, so that a slow change of a shared machine reaches both
+#      codes; the table gives the ratio of each YADE run to the mean of its two neighbours).
+#      Same packing, same dt, same warm-up (K/10 steps, as grainmat bench does), same K timed
+#      steps, same axial strain per step (TOTAL_STRAIN spread over warm-up + K steps):
 #        grainmat bench --packing DIR/packing.json --steps K --strain-per-step S --threads 1 --json
 #        yade -j1 -n -x benches/yade/yade_rve.py --csv DIR/packing.csv --steps K --warmup K/10 ...
-#   4. a YADE profile (O.timingEnabled, yade.timing.stats()) over PROFILE_STEPS extra steps
+#   4. a YADE profile (O.timingEnabled, yade.timing.stats()) over PROFILE_STEPS extra steps after
+#      the last YADE run
 # then writes the markdown table to benches/yade/results/MACHINE-KIND.md (CPU model and vector
 # build, e.g. amd-epyc-avx2.md) and prints it.
 #
-# Environment knobs: SIZES, SEED (1), STATE (dense), MIN_WALL_S (10), TOTAL_STRAIN (0.005),
+# Environment knobs: SIZES, SEED (1), STATE (dense), ROUNDS (3), YADE_WALL_S (60), MIN_WALL_S (2),
+# TOTAL_STRAIN (0.005),
 # PROFILE_STEPS (2000), RESULTS (benches/yade/results/MACHINE-KIND.md), WORK (target/yade-bench: packings, raw JSON, logs, profiles),
 # YADE (yade), VERLET_DIST (YADE verletDist in m; default half grainmat's skin),
 # GRAINMAT (a grainmat binary to use instead of building target/release/grainmat),
@@ -33,7 +38,9 @@ cd "$root"
 SIZES="${SIZES:-400 2000 8000}"
 SEED="${SEED:-1}"
 STATE="${STATE:-dense}"
-MIN_WALL_S="${MIN_WALL_S:-10}"
+MIN_WALL_S="${MIN_WALL_S:-2}"
+YADE_WALL_S="${YADE_WALL_S:-60}"
+ROUNDS="${ROUNDS:-3}"
 TOTAL_STRAIN="${TOTAL_STRAIN:-0.005}"
 PROFILE_STEPS="${PROFILE_STEPS:-2000}"
 WORK="${WORK:-$root/target/yade-bench}"
@@ -83,6 +90,38 @@ else
 fi
 
 start_load="$(cut -d' ' -f1-3 /proc/loadavg)"
+# gm_run N DIR K SPS OUT: one timed grainmat run; its JSON (with process time, load, probe) to OUT
+gm_run() {
+  local n="$1" dir="$2" k="$3" sps="$4" out="$5" load pr
+  load="$(cut -d' ' -f1 /proc/loadavg)"
+  pr="$(probe)"
+  /usr/bin/time -f '{"cpu_s": %U, "sys_s": %S, "elapsed_s": %e}' -o "$out.time" \
+    nice -n "$NICE" "$GM" bench --packing "$dir/packing.json" --steps "$k" --strain-per-step "$sps" --threads 1 --json --quiet |
+    tail -n 1 >"$out.raw"
+  python3 -c '
+import json, sys
+g = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
+g["process_time"] = json.load(open(sys.argv[2])); g["load1"] = float(sys.argv[3]); g["probe"] = json.loads(sys.argv[4])
+print(json.dumps(g))' "$out.raw" "$out.time" "$load" "$pr" >"$out"
+  rm -f "$out.raw" "$out.time"
+}
+# yade_run N DIR K WARM SPS VD OUT [PROFILE]: one timed YADE run (with the profile when PROFILE=1)
+yade_run() {
+  local n="$1" dir="$2" k="$3" warm="$4" sps="$5" vd="$6" out="$7" prof="${8:-0}" load pr extra=()
+  load="$(cut -d' ' -f1 /proc/loadavg)"
+  pr="$(probe)"
+  if [[ "$prof" == 1 ]]; then extra=(--profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt"); fi
+  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps "$k" --warmup "$warm" \
+    --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" "${extra[@]}" \
+    2>"$out.log" | tail -n 1 >"$out.raw"
+  python3 -c '
+import json, sys
+y = json.loads(open(sys.argv[1]).read().strip().splitlines()[-1])
+y["load1"] = float(sys.argv[2]); y["probe"] = json.loads(sys.argv[3])
+print(json.dumps(y))' "$out.raw" "$load" "$pr" >"$out"
+  rm -f "$out.raw"
+}
+
 for n in $SIZES; do
   dir="$WORK/n$n-seed$SEED-$STATE"
   if [[ ! -f "$dir/packing.json" || ! -f "$dir/packing.csv" ]]; then
@@ -104,36 +143,35 @@ for n in $SIZES; do
   dt="$(py 'repr(j[0]["dt"])' "$WORK/cal-gm-$n.json")"
   run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps 300 --warmup 30 \
     --dt "$dt" --strain-per-step 1e-7 --verlet-dist "$vd" 2>"$WORK/cal-yade-$n.log" | tail -n 1 >"$WORK/cal-yade-$n.json"
-  k="$(py "int(math.ceil($MIN_WALL_S * 1.5 * max(j[0]['steps_per_s'], j[1]['steps_per_s']) / 1000.0)) * 1000" \
+  # K: YADE's timed run about YADE_WALL_S seconds, and grainmat's at least 1.5 x MIN_WALL_S
+  k="$(py "int(math.ceil(max($YADE_WALL_S * j[1]['steps_per_s'], $MIN_WALL_S * 1.5 * j[0]['steps_per_s']) / 1000.0)) * 1000" \
     "$WORK/cal-gm-$n.json" "$WORK/cal-yade-$n.json")"
   warm=$((k / 10))
   sps="$(python3 -c "print(repr($TOTAL_STRAIN / ($k + $warm)))")"
 
-  echo "== N=$n: grainmat bench, $warm + $k steps" >&2
-  load_gm="$(cut -d' ' -f1 /proc/loadavg)"
-  probe_gm="$(probe)"
-  /usr/bin/time -f '{"cpu_s": %U, "sys_s": %S, "elapsed_s": %e}' -o "$WORK/gm-$n.time.json" \
-    nice -n "$NICE" "$GM" bench --packing "$dir/packing.json" --steps "$k" --strain-per-step "$sps" --threads 1 --json --quiet |
-    tail -n 1 >"$WORK/gm-$n.json"
-  echo "== N=$n: YADE, $warm + $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
-  load_y="$(cut -d' ' -f1 /proc/loadavg)"
-  probe_y="$(probe)"
-  run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps "$k" --warmup "$warm" \
-    --dt "$dt" --strain-per-step "$sps" --verlet-dist "$vd" \
-    --profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt" \
-    2>"$WORK/yade-$n.log" | tail -n 1 >"$WORK/yade-$n.json"
+  # Interleaved: grainmat, YADE, grainmat, YADE, ..., grainmat (ROUNDS YADE runs, each between
+  # two grainmat runs), so that a slow change of the machine (another tenant) reaches both codes.
+  for ((r = 0; r <= ROUNDS; r++)); do
+    echo "== N=$n: grainmat bench $((r + 1))/$((ROUNDS + 1)), $warm + $k steps" >&2
+    gm_run "$n" "$dir" "$k" "$sps" "$WORK/gm-$n-$r.json"
+    if ((r < ROUNDS)); then
+      echo "== N=$n: YADE $((r + 1))/$ROUNDS, $warm + $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
+      yade_run "$n" "$dir" "$k" "$warm" "$sps" "$vd" "$WORK/yade-$n-$r.json" "$((r + 1 == ROUNDS ? 1 : 0))"
+    fi
+  done
   # grainmat's rebuild counter covers the assembly's whole life; the packing's share is
   # subtracted in the table (pack_rebuilds)
   pack_rebuilds="$(py 'j[0]["rebuilds"]' "$dir/packing.json")"
   python3 -c '
 import json, sys
-g = json.load(open(sys.argv[2])); g["process_time"] = json.load(open(sys.argv[5])); g["load1"] = float(sys.argv[6])
-g["pack_rebuilds"] = int(sys.argv[8]); g["probe"] = json.loads(sys.argv[9])
-y = json.load(open(sys.argv[3])); y["load1"] = float(sys.argv[7]); y["probe"] = json.loads(sys.argv[10])
-p = json.loads(open(sys.argv[4]).read().strip().splitlines()[-1]) if sys.argv[4] else {}
-print(json.dumps({"n": int(sys.argv[1]), "pack": p, "grainmat": g, "yade": y}))' \
-    "$n" "$WORK/gm-$n.json" "$WORK/yade-$n.json" "$( [[ -f $dir.pack.json ]] && echo "$dir.pack.json" )" \
-    "$WORK/gm-$n.time.json" "$load_gm" "$load_y" "$pack_rebuilds" "$probe_gm" "$probe_y" >>"$runs"
+n, rounds, work, pack, pack_rebuilds = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4], int(sys.argv[5])
+gms = [json.load(open(f"{work}/gm-{n}-{r}.json")) for r in range(rounds + 1)]
+for g in gms:
+    g["pack_rebuilds"] = pack_rebuilds
+ys = [json.load(open(f"{work}/yade-{n}-{r}.json")) for r in range(rounds)]
+p = json.loads(open(pack).read().strip().splitlines()[-1]) if pack else {}
+print(json.dumps({"n": n, "pack": p, "grainmat_runs": gms, "yade_runs": ys}))' \
+    "$n" "$ROUNDS" "$WORK" "$( [[ -f $dir.pack.json ]] && echo "$dir.pack.json" )" "$pack_rebuilds" >>"$runs"
 done
 end_load="$(cut -d' ' -f1-3 /proc/loadavg)"
 
@@ -152,7 +190,7 @@ machine="$WORK/machine.md"
   echo "- packings: \`grainmat pack --seed $SEED --state $STATE\`; total axial strain $TOTAL_STRAIN over warm-up + timed steps; rerun: \`bash benches/yade/compare.sh\`"
 } >"$machine"
 
-MIN_WALL_S="$MIN_WALL_S" python3 "$here/table.py" "$runs" "$machine" >"$RESULTS"
+MIN_WALL_S="$MIN_WALL_S" ROUNDS="$ROUNDS" python3 "$here/table.py" "$runs" "$machine" >"$RESULTS"
 for n in $SIZES; do
   if [[ -f "$WORK/yade-profile-$n.txt" ]]; then
     { echo; echo "YADE profile, $n discs (\`O.timingEnabled = True\`, \`yade.timing.stats()\`; inclusive times, the indented lines split NewtonIntegrator):"; echo; echo '```'; cat "$WORK/yade-profile-$n.txt"; echo '```'; } >>"$RESULTS"

@@ -4,10 +4,12 @@
 Usage: table.py RUNS.jsonl MACHINE.md > results/MACHINE-KIND.md
 
 RUNS.jsonl holds, per disc count, one line
-{"n": N, "pack": {...}, "grainmat": {...}, "yade": {...}} where "grainmat" is the JSON line
-printed by `grainmat bench --json` (plus "process_time" from /usr/bin/time and "load1"),
-"yade" the one printed by yade_rve.py (plus "load1"), and "pack" the `grainmat pack --json`
-summary when compare.sh made the packing in this run.  Standard library only.
+{"n": N, "pack": {...}, "grainmat_runs": [...], "yade_runs": [...]}: the timed runs in the order
+grainmat_runs[0], yade_runs[0], grainmat_runs[1], ..., yade_runs[R-1], grainmat_runs[R]. A
+grainmat run is the JSON line printed by `grainmat bench --json` (plus "process_time" from
+/usr/bin/time, "load1" and the machine "probe"), a YADE run the one printed by yade_rve.py (plus
+"load1" and "probe"), and "pack" the `grainmat pack --json` summary when compare.sh made the
+packing in this run.  Standard library only.
 """
 import json
 import os
@@ -33,82 +35,125 @@ def kpa(x):
     return None if x is None else x / 1e3
 
 
+def median(xs):
+    xs = sorted(x for x in xs if x is not None)
+    if not xs:
+        return None
+    m = len(xs) // 2
+    return xs[m] if len(xs) % 2 else 0.5 * (xs[m - 1] + xs[m])
+
+
+def cpu_rate(g, y):
+    """grainmat's steps per CPU-second over the whole process (warm-up + timed steps, as YADE's)."""
+    pt = g.get("process_time", {})
+    cpu = pt.get("cpu_s", 0.0) + pt.get("sys_s", 0.0)
+    return y["total_steps"] / cpu if cpu > 0 else None
+
+
+def rounds(r):
+    """Per YADE run k: (YADE run, grainmat runs before and after it)."""
+    gs, ys = r["grainmat_runs"], r["yade_runs"]
+    return [(y, gs[k], gs[k + 1]) for k, y in enumerate(ys)]
+
+
+def round_ratio(y, g0, g1, key="steps_per_s"):
+    return 0.5 * (g0[key] + g1[key]) / y[key]
+
+
 def main():
     runs = [json.loads(l) for l in open(sys.argv[1]) if l.strip()]
     machine = open(sys.argv[2]).read().strip()
-    min_wall = float(os.environ.get("MIN_WALL_S", "10"))
+    min_wall = float(os.environ.get("MIN_WALL_S", "2"))
     out = []
     w = out.append
     w("Same packing, same dt, same contact law and parameters, same strain path, one thread each.")
+    w("The timed runs are interleaved, grainmat, YADE, grainmat, ..., YADE, grainmat; each YADE run's")
+    w("ratio is taken against the mean of the grainmat runs just before and after it (a slow change of a")
+    w("shared machine then reaches both sides of a ratio), and the table gives the median of these ratios.")
     w("")
     w(machine)
     w("")
-    w("| discs | timed steps | grainmat steps/s | YADE steps/s | **grainmat / YADE** | grainmat particle-steps/s | YADE particle-steps/s | contacts at end, grainmat / YADE | p at end (kPa), grainmat / YADE |")
-    w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    w("| discs | timed steps | YADE runs | grainmat steps/s (median of runs) | YADE steps/s (median) | **grainmat / YADE** (median of rounds) | rounds min – max | best run / best run | grainmat particle-steps/s | YADE particle-steps/s | contacts at end, grainmat / YADE | p at end (kPa), grainmat / YADE |")
+    w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in runs:
-        g, y = r["grainmat"], r["yade"]
-        ratio = g["steps_per_s"] / y["steps_per_s"]
+        gs, ys = r["grainmat_runs"], r["yade_runs"]
+        ratios = [round_ratio(*t) for t in rounds(r)]
+        gmed = median(g["steps_per_s"] for g in gs)
+        ymed = median(y["steps_per_s"] for y in ys)
+        best = max(g["steps_per_s"] for g in gs) / max(y["steps_per_s"] for y in ys)
+        g, y = gs[-1], ys[-1]
         w(
-            f"| {r['n']} | {sig(y['steps'])} | {sig(g['steps_per_s'])} | {sig(y['steps_per_s'])} | "
-            f"**{ratio:.1f}×** | {sig(g['particle_steps_per_s'])} | {sig(y['particle_steps_per_s'])} | "
+            f"| {r['n']} | {sig(y['steps'])} | {len(ys)} | {sig(gmed)} | {sig(ymed)} | "
+            f"**{median(ratios):.1f}×** | {min(ratios):.1f} – {max(ratios):.1f}× | {best:.1f}× | "
+            f"{sig(r['n'] * gmed)} | {sig(r['n'] * ymed)} | "
             f"{g.get('contacts', '–')} / {y['contacts']} | "
             f"{sig(kpa(g.get('p_end')), 5)} / {sig(kpa(y['stress']['p']), 5)} |"
         )
     short = [
-        f"{code} at {r['n']} discs ({r[code]['wall_s']:.1f} s)"
+        f"{code} at {r['n']} discs ({x['wall_s']:.1f} s)"
         for r in runs
-        for code in ("grainmat", "yade")
-        if r[code].get("wall_s", 1e9) < min_wall
+        for code, xs in (("grainmat", r["grainmat_runs"]), ("yade", r["yade_runs"]))
+        for x in xs
+        if x.get("wall_s", 1e9) < min_wall
     ]
     if short:
         w("")
         w(f"**Warning:** timed runs shorter than {min_wall:g} s: {', '.join(short)}.")
     w("")
     w("Steps/s above are wall-clock rates of the timed loop. On a shared machine a process can get less than one")
-    w("full core; the CPU-time rates below are less sensitive to that (grainmat's counts the whole process: loading,")
-    w("warm-up and timed steps, so it is a slight underestimate). The probe (benches/machine/throughput_probe.c) runs")
-    w("8 independent integer add chains just before each timed run: about 4.5 adds per cycle with the core to itself,")
-    w("less when a hyperthread sibling is busy:")
+    w("full core; CPU-time rates are less sensitive to that (grainmat's counts the whole process: loading, warm-up")
+    w("and timed steps, so it is a slight underestimate). Each timed run is also cut into equal segments timed on")
+    w("their own (same segments for both codes): another job on the host slows a segment, so the best segment is")
+    w("the rate least disturbed. Medians over the rounds / runs:")
     w("")
-    w("| discs | grainmat steps per CPU-s | YADE steps per CPU-s | grainmat / YADE (CPU) | YADE CPU / wall | load avg (1 min) at grainmat / YADE run | probe adds per cycle before grainmat / YADE run |")
-    w("|---:|---:|---:|---:|---:|---:|---:|")
-    for r in runs:
-        g, y = r["grainmat"], r["yade"]
-        pt = g.get("process_time", {})
-        gcpu = pt.get("cpu_s", 0.0) + pt.get("sys_s", 0.0)
-        total = y["total_steps"]  # grainmat runs the same warm-up + timed steps
-        g_rate = total / gcpu if gcpu > 0 else None
-        y_rate = y["steps"] / y["cpu_s"]
-        ratio = f"{g_rate / y_rate:.1f}×" if g_rate else "–"
-        w(
-            f"| {r['n']} | {sig(g_rate)} | {sig(y_rate)} | {ratio} | {y['cpu_s'] / y['wall_s']:.2f} | "
-            f"{g.get('load1', '–')} / {y.get('load1', '–')} | "
-            f"{apc(g)} / {apc(y)} |"
-        )
-    w("")
-    w("Each timed run is cut into equal segments timed on their own (same segments for both codes). Another job on")
-    w("the host (a busy sibling hyperthread, a neighbour's memory traffic) slows a segment; the best segment is the")
-    w("rate least disturbed, the median the typical one:")
-    w("")
-    w("| discs | segments | grainmat best / median steps/s | YADE best / median steps/s | grainmat / YADE (best) | grainmat / YADE (median) |")
+    w("| discs | grainmat / YADE (CPU time) | grainmat best-segment steps/s (best run) | YADE best-segment steps/s (best run) | ratio of the best segments | ratio of the median segments |")
     w("|---:|---:|---:|---:|---:|---:|")
     for r in runs:
-        g, y = r["grainmat"], r["yade"]
-        gb, gm = g.get("best_segment_steps_per_s"), g.get("median_segment_steps_per_s")
-        yb, ym = y.get("best_segment_steps_per_s"), y.get("median_segment_steps_per_s")
-        if None in (gb, gm, yb, ym):
-            continue
-        w(
-            f"| {r['n']} | {g.get('segments', '–')} / {y.get('segments', '–')} | {sig(gb)} / {sig(gm)} | "
-            f"{sig(yb)} / {sig(ym)} | {gb / yb:.1f}× | {gm / ym:.1f}× |"
-        )
+        gs, ys = r["grainmat_runs"], r["yade_runs"]
+        cpu = []
+        for y, g0, g1 in rounds(r):
+            a, b = cpu_rate(g0, y), cpu_rate(g1, y)
+            if a and b:
+                cpu.append(0.5 * (a + b) / (y["steps"] / y["cpu_s"]))
+        gb = max((g.get("best_segment_steps_per_s") or 0) for g in gs)
+        yb = max((y.get("best_segment_steps_per_s") or 0) for y in ys)
+        gm = median(g.get("median_segment_steps_per_s") for g in gs)
+        ym = median(y.get("median_segment_steps_per_s") for y in ys)
+        cpu_s = f"{median(cpu):.1f}×" if cpu else "–"
+        seg = f"{gb / yb:.1f}×" if gb and yb else "–"
+        segm = f"{gm / ym:.1f}×" if gm and ym else "–"
+        w(f"| {r['n']} | {cpu_s} | {sig(gb or None)} | {sig(yb or None)} | {seg} | {segm} |")
+    w("")
+    w("Every timed run in the order it ran (the probe, benches/machine/throughput_probe.c, runs 8 independent")
+    w("integer add chains just before each run: near 4 adds per cycle with the core to itself, less when another")
+    w("tenant shares it):")
+    w("")
+    w("| discs | run | code | steps/s | best / median segment steps/s | CPU / wall | probe adds per cycle | load avg (1 min) |")
+    w("|---:|---:|---|---:|---:|---:|---:|---:|")
+    for r in runs:
+        order = []
+        for k, g in enumerate(r["grainmat_runs"]):
+            order.append(("grainmat", g))
+            if k < len(r["yade_runs"]):
+                order.append(("YADE", r["yade_runs"][k]))
+        for k, (code, x) in enumerate(order):
+            if code == "YADE":
+                cw = x["cpu_s"] / x["wall_s"]
+            else:
+                pt = x.get("process_time", {})
+                cw = (pt.get("cpu_s", 0.0) + pt.get("sys_s", 0.0)) / pt["elapsed_s"] if pt.get("elapsed_s") else None
+            w(
+                f"| {r['n']} | {k + 1} | {code} | {sig(x['steps_per_s'])} | "
+                f"{sig(x.get('best_segment_steps_per_s'))} / {sig(x.get('median_segment_steps_per_s'))} | "
+                f"{'–' if cw is None else f'{cw:.2f}'} | {apc(x)} | {x.get('load1', '–')} |"
+            )
     w("")
     w("Run details:")
     w("")
-    w("| discs | dt (s) | warm-up + timed steps | axial strain/step | p of the packing (kPa), grainmat / YADE after its 1st step | grainmat Verlet rebuilds (warm-up + timed) | YADE collider runs (timed part; all) | YADE verletDist (m) | grainmat wall (s) | YADE wall (s) |")
+    w("| discs | dt (s) | warm-up + timed steps | axial strain/step | p of the packing (kPa), grainmat / YADE after its 1st step | grainmat Verlet rebuilds (warm-up + timed) | YADE collider runs (timed part; all) | YADE verletDist (m) | grainmat wall (s, one run) | YADE wall (s, one run) |")
     w("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in runs:
-        g, y, p = r["grainmat"], r["yade"], r.get("pack") or {}
+        g, y, p = r["grainmat_runs"][-1], r["yade_runs"][-1], r.get("pack") or {}
         rebuilds = g["rebuilds"] - g["pack_rebuilds"] if "pack_rebuilds" in g and "rebuilds" in g else "–"
         w(
             f"| {r['n']} | {sig(y['dt'], 4)} | {y['warmup_steps']} + {y['steps']} | {sig(y['strain_per_step'])} | "
