@@ -25,8 +25,8 @@
 
 use super::cell::PeriodicCell;
 use super::contact::{
-    evaluate_chunk, masked, pack_hot, padded_len, pair_state, shift_code, HotDisc, Kinematics,
-    PairChunk, PairForce, PairGroup, LANES,
+    evaluate_chunk, masked, pack_hot, padded_len, pair_state, shift_code, DiscSum, HotDisc,
+    Kinematics, PairChunk, PairForce, PairGroup, LANES,
 };
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
 use super::params::{ContactParams, IntegrationParams};
@@ -45,8 +45,11 @@ const DISC_CHUNK: usize = 1024;
 pub const PARALLEL_MIN_PAIRS: usize = 4 * PAIR_CHUNK;
 /// Margin of the working list as a fraction of the Verlet skin: a pair of the Verlet list is
 /// worked on while its gap is below `ACTIVE_MARGIN · skin` (or it carries history); the working
-/// list is refreshed before motion could close that gap.
-const ACTIVE_MARGIN: f64 = 0.2;
+/// list is refreshed before motion could close that gap. A smaller margin means fewer pairs in
+/// the contact loop and more refills: 0.1 is 2.5–3.6 % faster than 0.2 on an AMD Zen 3 at
+/// 400–8000 discs and the same on a Sapphire-Rapids Xeon (docs/perf3-notes.md, perf4 and perf7);
+/// the results do not depend on it.
+const ACTIVE_MARGIN: f64 = 0.1;
 /// The working list is refreshed once the motion bound reaches this fraction of its margin
 /// (slack for round-off and the second-order terms the bound leaves out).
 const ACTIVE_SLACK: f64 = 0.9;
@@ -82,7 +85,7 @@ pub struct Assembly {
     corrupt: bool,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
     /// order, [`padded_len`] long. Not saved (a gather over the pair forces rebuilds it bitwise).
-    disc_sums: Vec<[f64; 4]>,
+    disc_sums: Vec<DiscSum>,
     /// Scratch: packed copy of the disc kinematics for the contact loop.
     hot: Vec<HotDisc>,
     /// Scratch: `ω·r` of every disc (m/s), for the contact loop.
@@ -687,7 +690,7 @@ impl Assembly {
             zero_sums(&mut self.disc_sums);
         } else {
             self.disc_sums.clear();
-            self.disc_sums.resize(padded_len(n), [0.0; 4]);
+            self.disc_sums.resize(padded_len(n), DiscSum::default());
         }
         // Only the parallel path writes the pair forces (for its gather); it overwrites every
         // entry, so the array is only resized (not cleared every step).
@@ -766,7 +769,7 @@ impl Assembly {
                     p => self.pair_force(p as usize),
                 })
                 .collect();
-            let mut sums = vec![[0.0; 4]; padded_len(n)];
+            let mut sums = vec![DiscSum::default(); padded_len(n)];
             gather(
                 &mut sums[..n],
                 0,
@@ -983,7 +986,7 @@ struct DiscChunk<'a> {
     r: &'a [f64],
     inv_m: &'a [f64],
     inv_i: &'a [f64],
-    sums: &'a [[f64; 4]],
+    sums: &'a [DiscSum],
     hot: &'a mut [HotDisc],
     wr: &'a mut [f64],
 }
@@ -1030,7 +1033,7 @@ fn advance_discs<'a>(k: &StepCoeffs, c: DiscChunk<'a>) -> f64 {
     let mut v2_bits = 0i64;
     let mut om_bits = 0i64;
     for l in 0..n {
-        let [mut fx, mut fy, mut tq, _] = sums[l];
+        let [mut fx, mut fy, mut tq, _] = sums[l].0;
         tq *= r[l];
         let wf = om[l] - spin;
         fx -= alpha * fx.abs() * sign(vx[l]);
@@ -1089,13 +1092,7 @@ fn split_chunks<'a>(
 /// Sum the pair forces of discs `base..base + sums.len()` as the serial scatter does: from
 /// zero, in pair order, `+f` for the pairs where the disc is first (`i`) and `−f` (same `ft`)
 /// where it is second (`j`). Bitwise the same sums.
-fn gather(
-    sums: &mut [[f64; 4]],
-    base: usize,
-    forces: &[PairForce],
-    adj_start: &[u32],
-    adj: &[u32],
-) {
+fn gather(sums: &mut [DiscSum], base: usize, forces: &[PairForce], adj_start: &[u32], adj: &[u32]) {
     for (l, s) in sums.iter_mut().enumerate() {
         let d = base + l;
         let mut acc = [0.0f64; 4];
@@ -1107,7 +1104,7 @@ fn gather(
                 acc = [acc[0] - f.fx, acc[1] - f.fy, acc[2] + f.ft, acc[3] + f.fn_];
             }
         }
-        *s = acc;
+        *s = DiscSum(acc);
     }
 }
 
@@ -1117,9 +1114,9 @@ fn gather(
     "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
     "x86_64+avx2"
 ))]
-fn zero_sums(sums: &mut [[f64; 4]]) {
+fn zero_sums(sums: &mut [DiscSum]) {
     for s in sums.iter_mut() {
-        *s = [0.0; 4];
+        *s = DiscSum::default();
     }
 }
 
@@ -1174,7 +1171,7 @@ mod tests {
             let (mut x, mut y, mut vy) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
             let (mut vx, mut om) = (vx, om);
             let (r, inv_m, inv_i) = (vec![1e-3; n], vec![1.0; n], vec![1.0; n]);
-            let sums = vec![[0.0; 4]; n];
+            let sums = vec![DiscSum::default(); n];
             let (mut hot, mut wr) = (vec![HotDisc::default(); n], vec![0.0; n]);
             advance_discs(
                 &coeffs,

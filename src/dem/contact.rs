@@ -57,6 +57,15 @@ pub fn pack_hot(p: &Particles, hot: &mut Vec<HotDisc>, wr: &mut Vec<f64>) {
     wr.resize(len, 0.0);
 }
 
+/// Per-disc sums of the pair forces `(Σfx, Σfy, Σft, Σfn)` (N), 32-byte aligned so that the
+/// contact loop's vector read-modify-write of a disc's sums never straddles two cache lines
+/// (with the 8-byte alignment of a plain `[f64; 4]` half of them did, and a split access costs
+/// several percent of the step).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+#[repr(C, align(32))]
+pub struct DiscSum(pub [f64; 4]);
+const _: () = assert!(std::mem::align_of::<DiscSum>() == 32 && std::mem::size_of::<DiscSum>() == 32);
+
 /// Inputs of one force evaluation that are the same for every pair.
 pub struct Kinematics<'a> {
     /// Packed disc state, [`padded_len`] long.
@@ -298,7 +307,7 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     ring: &[Group; RING],
     q: PairChunk<'_>,
     out: &mut [PairForce],
-    disc: &mut [[f64; 4]],
+    disc: &mut [DiscSum],
     mask: usize,
     neg_xy: [u64; 4],
     acc: &mut [f64; 4],
@@ -313,10 +322,10 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     }
     if SCATTER {
         for ((&i, &j), f) in p.i.iter().zip(&p.j).zip(f) {
-            let a = &mut disc[i as usize & mask];
+            let a = &mut disc[i as usize & mask].0;
             *a = std::array::from_fn(|m| a[m] + f[m]);
             let fj: [f64; 4] = std::array::from_fn(|m| f64::from_bits(f[m].to_bits() ^ neg_xy[m]));
-            let c = &mut disc[j as usize & mask];
+            let c = &mut disc[j as usize & mask].0;
             *c = std::array::from_fn(|m| c[m] + fj[m]);
         }
     }
@@ -364,7 +373,7 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     q: PairChunk<'_>,
     hist: &mut [f64],
     out: &mut [PairForce],
-    disc: &mut [[f64; 4]],
+    disc: &mut [DiscSum],
 ) -> [f64; 4] {
     let len = k.hot.len();
     assert!(len.is_power_of_two() && k.wr.len() == len && (!SCATTER || disc.len() == len));
