@@ -64,7 +64,8 @@ pub fn pack_hot(p: &Particles, hot: &mut Vec<HotDisc>, wr: &mut Vec<f64>) {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 #[repr(C, align(32))]
 pub struct DiscSum(pub [f64; 4]);
-const _: () = assert!(std::mem::align_of::<DiscSum>() == 32 && std::mem::size_of::<DiscSum>() == 32);
+const _: () =
+    assert!(std::mem::align_of::<DiscSum>() == 32 && std::mem::size_of::<DiscSum>() == 32);
 
 /// Inputs of one force evaluation that are the same for every pair.
 pub struct Kinematics<'a> {
@@ -113,13 +114,20 @@ fn shift_index(sx: i32, sy: i32) -> usize {
 
 /// The image shifts `[H·S, 0, 0]` (m) of the cell by [`shift_index`], as lanes added to
 /// `[x, y, vx, vy]` (codes that no shift in `{−1, 0, 1}²` produces hold zeros).
-fn shift_table(cell: &PeriodicCell) -> [[f64; 4]; 16] {
+fn shift_table(cell: &PeriodicCell) -> Aligned<[[f64; 4]; 16]> {
     let comp = |c: usize| [0, 1, 0, -1][c & 3];
-    std::array::from_fn(|k| {
+    Aligned(std::array::from_fn(|k| {
         let (sx, sy) = cell.shift(comp(k), comp(k >> 2));
         [sx, sy, 0.0, 0.0]
-    })
+    }))
 }
+
+/// A value on a 64-byte boundary. The contact loop's tables and buffers live on the stack, which
+/// the ABI aligns to 16 bytes only: at 16 mod 32 half of their 32-byte vector loads and stores
+/// would straddle two cache lines, depending on the caller's stack depth.
+#[derive(Clone, Copy)]
+#[repr(C, align(64))]
+struct Aligned<T>(T);
 
 /// Length of the per-disc scratch arrays for `n` discs: a power of two, so that the contact
 /// loop can index them with `k & (len − 1)` and no bounds check. Entries past `n` are unused.
@@ -209,8 +217,10 @@ pub struct PairChunk<'a> {
     pub grp: &'a [PairGroup],
 }
 
-/// Gathered relative geometry and motion of one group of pairs.
+/// Gathered relative geometry and motion of one group of pairs (64-byte aligned, see
+/// [`Aligned`]).
 #[derive(Clone, Copy)]
+#[repr(C, align(64))]
 struct Group {
     /// `relative()` of each pair.
     rel: [[f64; 4]; LANES],
@@ -381,7 +391,7 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     let mask = len - 1;
     let (hot, wr) = (&k.hot[..=mask], &k.wr[..=mask]);
     let disc = if SCATTER { &mut disc[..=mask] } else { disc };
-    let shifts = shift_table(k.cell);
+    let shifts = &shift_table(k.cell).0;
     let lv = k.lvel;
     let c = LawCoeffs {
         l: [lv[(0, 0)], lv[(0, 1)], lv[(1, 0)], lv[(1, 1)]],
@@ -400,27 +410,37 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
         wsum: [0.0; LANES],
     }; RING];
     for g in 0..AHEAD.min(groups) {
-        gather_group(&mut ring, g, hot, wr, &shifts, q);
+        gather_group(&mut ring, g, hot, wr, shifts, q);
     }
     // Each group's forces are stored or scattered one group after its law, so the next
     // group's law (square root, division) overlaps the scatter.
-    let mut prev = [[0.0; 4]; LANES];
+    let mut prev = Aligned([[0.0; 4]; LANES]);
     for (g, h) in hist.chunks_exact_mut(LANES).enumerate() {
         let p = &q.grp[g];
         let h: &mut [f64; LANES] = h.try_into().unwrap();
         let f = law_group(c, &ring[g % RING], &p.kn, &p.rsum, h);
         if g + AHEAD < groups {
-            gather_group(&mut ring, g + AHEAD, hot, wr, &shifts, q);
+            gather_group(&mut ring, g + AHEAD, hot, wr, shifts, q);
         }
         if g > 0 {
-            emit::<WITH_STRESS, SCATTER>(g - 1, &prev, &ring, q, out, disc, mask, neg_xy, &mut acc);
+            emit::<WITH_STRESS, SCATTER>(
+                g - 1,
+                &prev.0,
+                &ring,
+                q,
+                out,
+                disc,
+                mask,
+                neg_xy,
+                &mut acc,
+            );
         }
-        prev = f;
+        prev = Aligned(f);
     }
     if groups > 0 {
         emit::<WITH_STRESS, SCATTER>(
             groups - 1,
-            &prev,
+            &prev.0,
             &ring,
             q,
             out,
