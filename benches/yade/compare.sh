@@ -8,8 +8,9 @@
 #      (packing.json for grainmat, packing.csv for YADE)
 #   2. calibrate: a short grainmat bench and a short YADE run on that packing give each code's
 #      rate; the timed step count K is chosen so that YADE's timed run takes about YADE_WALL_S
-#      seconds (and grainmat's at least 1.5 x MIN_WALL_S), rounded up to a multiple of 1000; the
-#      table flags a timed run that still came out shorter than MIN_WALL_S
+#      seconds and grainmat's at least MIN_WALL_S (sized for 2.5 x MIN_WALL_S at the calibration
+#      rate, which reads low), rounded up to a multiple of 1000; the table flags a timed run that
+#      still came out shorter than MIN_WALL_S
 #   3. timed runs, interleaved: grainmat, YADE, grainmat, ..., YADE, grainmat (ROUNDS YADE runs,
 #      each between two grainmat runs, so that a slow change of a shared machine reaches both
 #      codes; the table gives the ratio of each YADE run to the mean of its two neighbours).
@@ -143,8 +144,9 @@ for n in $SIZES; do
   dt="$(py 'repr(j[0]["dt"])' "$WORK/cal-gm-$n.json")"
   run "$YADE" -j1 -n -x "$here/yade_rve.py" --csv "$dir/packing.csv" --steps 300 --warmup 30 \
     --dt "$dt" --strain-per-step 1e-7 --verlet-dist "$vd" 2>"$WORK/cal-yade-$n.log" | tail -n 1 >"$WORK/cal-yade-$n.json"
-  # K: YADE's timed run about YADE_WALL_S seconds, and grainmat's at least 1.5 x MIN_WALL_S
-  k="$(py "int(math.ceil(max($YADE_WALL_S * j[1]['steps_per_s'], $MIN_WALL_S * 1.5 * j[0]['steps_per_s']) / 1000.0)) * 1000" \
+  # K: YADE's timed run about YADE_WALL_S seconds, and grainmat's at least MIN_WALL_S (2.5 x MIN_WALL_S
+  # at the calibration rate: its short run pays for cold caches and the first lists, so it reads low)
+  k="$(py "int(math.ceil(max($YADE_WALL_S * j[1]['steps_per_s'], $MIN_WALL_S * 2.5 * j[0]['steps_per_s']) / 1000.0)) * 1000" \
     "$WORK/cal-gm-$n.json" "$WORK/cal-yade-$n.json")"
   warm=$((k / 10))
   sps="$(python3 -c "print(repr($TOTAL_STRAIN / ($k + $warm)))")"
