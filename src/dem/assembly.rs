@@ -46,7 +46,7 @@ pub const PARALLEL_MIN_PAIRS: usize = 4 * PAIR_CHUNK;
 /// Margin of the working list as a fraction of the Verlet skin: a pair of the Verlet list is
 /// worked on while its gap is below `ACTIVE_MARGIN · skin` (or it carries history); the working
 /// list is refreshed before motion could close that gap. A smaller margin means fewer pairs in
-/// the contact loop and more refills: 0.1 is 2.5–3.6 % faster than 0.2 on an AMD Zen 3 at
+/// the contact loop and more refills: 0.1 is 1–4 % faster than 0.2 on an AMD Zen 3 at
 /// 400–8000 discs and the same on a Sapphire-Rapids Xeon (docs/perf3-notes.md, perf4 and perf7);
 /// the results do not depend on it.
 const ACTIVE_MARGIN: f64 = 0.1;

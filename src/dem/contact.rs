@@ -313,7 +313,7 @@ fn gather_pair(
 #[inline(always)]
 fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     g: usize,
-    f: &[[f64; 4]; LANES],
+    f: &Aligned<[[f64; 4]; LANES]>,
     ring: &[Group; RING],
     q: PairChunk<'_>,
     out: &mut [PairForce],
@@ -322,6 +322,7 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     neg_xy: [u64; 4],
     acc: &mut [f64; 4],
 ) {
+    let f = &f.0;
     let base = g * LANES;
     let p = &q.grp[g];
     if !SCATTER {
@@ -423,24 +424,14 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
             gather_group(&mut ring, g + AHEAD, hot, wr, shifts, q);
         }
         if g > 0 {
-            emit::<WITH_STRESS, SCATTER>(
-                g - 1,
-                &prev.0,
-                &ring,
-                q,
-                out,
-                disc,
-                mask,
-                neg_xy,
-                &mut acc,
-            );
+            emit::<WITH_STRESS, SCATTER>(g - 1, &prev, &ring, q, out, disc, mask, neg_xy, &mut acc);
         }
         prev = Aligned(f);
     }
     if groups > 0 {
         emit::<WITH_STRESS, SCATTER>(
             groups - 1,
-            &prev.0,
+            &prev,
             &ring,
             q,
             out,
