@@ -106,9 +106,9 @@ g["process_time"] = json.load(open(sys.argv[2])); g["load1"] = float(sys.argv[3]
 print(json.dumps(g))' "$out.raw" "$out.time" "$load" "$pr" >"$out"
   rm -f "$out.raw" "$out.time"
 }
-# yade_run N DIR K WARM SPS VD OUT [PROFILE]: one timed YADE run (with the profile when PROFILE=1)
+# yade_run N DIR K WARM DT SPS VD OUT [PROFILE]: one timed YADE run (with the profile when PROFILE=1)
 yade_run() {
-  local n="$1" dir="$2" k="$3" warm="$4" sps="$5" vd="$6" out="$7" prof="${8:-0}" load pr extra=()
+  local n="$1" dir="$2" k="$3" warm="$4" dt="$5" sps="$6" vd="$7" out="$8" prof="${9:-0}" load pr extra=()
   load="$(cut -d' ' -f1 /proc/loadavg)"
   pr="$(probe)"
   if [[ "$prof" == 1 ]]; then extra=(--profile "$PROFILE_STEPS" --profile-out "$WORK/yade-profile-$n.txt"); fi
@@ -158,7 +158,7 @@ for n in $SIZES; do
     gm_run "$n" "$dir" "$k" "$sps" "$WORK/gm-$n-$r.json"
     if ((r < ROUNDS)); then
       echo "== N=$n: YADE $((r + 1))/$ROUNDS, $warm + $k steps (dt=$dt, strain/step=$sps, verletDist=$vd)" >&2
-      yade_run "$n" "$dir" "$k" "$warm" "$sps" "$vd" "$WORK/yade-$n-$r.json" "$((r + 1 == ROUNDS ? 1 : 0))"
+      yade_run "$n" "$dir" "$k" "$warm" "$dt" "$sps" "$vd" "$WORK/yade-$n-$r.json" "$((r + 1 == ROUNDS ? 1 : 0))"
     fi
   done
   # grainmat's rebuild counter covers the assembly's whole life; the packing's share is

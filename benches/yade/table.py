@@ -56,8 +56,9 @@ def rounds(r):
     return [(y, gs[k], gs[k + 1]) for k, y in enumerate(ys)]
 
 
-def round_ratio(y, g0, g1, key="steps_per_s"):
-    return 0.5 * (g0[key] + g1[key]) / y[key]
+def round_ratio(y, g0, g1):
+    """grainmat's steps/s, mean of the runs before and after a YADE run, over YADE's."""
+    return 0.5 * (g0["steps_per_s"] + g1["steps_per_s"]) / y["steps_per_s"]
 
 
 def main():
