@@ -7,10 +7,10 @@
 #   1. make (or reuse) a grainmat packing: grainmat pack --particles N --seed SEED --state STATE
 #      (packing.json for grainmat, packing.csv for YADE)
 #   2. calibrate: a short grainmat bench and a short YADE run on that packing give each code's
-#      rate; the timed step count K is chosen so that YADE's timed run takes about YADE_WALL_S
-#      seconds and grainmat's at least MIN_WALL_S (sized for 2.5 x MIN_WALL_S at the calibration
-#      rate, which reads low), rounded up to a multiple of 1000; the table flags a timed run that
-#      still came out shorter than MIN_WALL_S
+#      rate; the timed step count K is the larger of the counts that make YADE's timed run take
+#      YADE_WALL_S seconds and grainmat's 2.5 x MIN_WALL_S at the calibration rate (which reads
+#      low), rounded up to a multiple of 1000 (at 30x YADE's speed grainmat's need decides, and a
+#      YADE run then takes 2-5 min); the table flags a timed run shorter than MIN_WALL_S
 #   3. timed runs, interleaved: grainmat, YADE, grainmat, ..., YADE, grainmat (ROUNDS YADE runs,
 #      each between two grainmat runs, so that a slow change of a shared machine reaches both
 #      codes; the table gives the ratio of each YADE run to the mean of its two neighbours).
