@@ -28,4 +28,13 @@ python3 -c 'import numpy' || { echo "setup: numpy is still missing" >&2; exit 1;
 
 # The C ABI tests need the cdylib built with the profile the tests run in.
 cargo build --release --lib --quiet
+
+# The other hosts that drive the same library (FreeFEM, DOLFINx, CalculiX): each has its own
+# idempotent set-up script, run here so that the README's two commands stay two.
+here="$(cd "$(dirname "$0")" && pwd)"
+for host in freefem fenicsx calculix; do
+  if [ -f "$here/setup-$host.sh" ]; then
+    bash "$here/setup-$host.sh"
+  fi
+done
 echo "setup: ok"

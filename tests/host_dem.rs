@@ -382,20 +382,21 @@ fn quick_multiscale_dense_sand_response() {
     // admit a band, the critical mode of the measured stiffness is added once to the next
     // increment's first trial. Up to that probe the run is the probed one bit for bit; the
     // next increment is no longer homogeneous; the solution still converges.
-    // (the quick 150-disc RVEs: at most 28 % of the points admit a band at once, so the
-    // switch waits for a quarter)
+    // (the quick 150-disc RVEs: at most 16 % of the points admit a band at once (28 % before
+    // the step count became insensitive to last-bit changes of the increment: the DEM's path is
+    // chaotic), so the switch waits for an eighth)
     let switched = set(
         &probed,
         "line_search",
-        "2\nbranch_switch = 0.3\nbranch_switch_fraction = 0.25",
+        "2\nbranch_switch = 0.3\nbranch_switch_fraction = 0.125",
     );
     let rs = run::run(&switched, &opts("dem-sand-switched")).unwrap();
     assert_eq!(rs.summary["status"], "completed");
     let k = rp
         .rows
         .iter()
-        .position(|w| w.ellipticity_lost_fraction >= 0.25)
-        .expect("a quarter of the quick RVEs lose ellipticity within 1 %");
+        .position(|w| w.ellipticity_lost_fraction >= 0.125)
+        .expect("an eighth of the quick RVEs lose ellipticity within 1 %");
     assert_eq!(
         rs.summary["branch_switch_axial_strain"].as_f64(),
         Some(rp.rows[k].axial_strain)

@@ -132,3 +132,34 @@ fn own_packing_points_are_an_imperfection_of_identical_points() {
     let err = model_from_text(&both).err().expect("refused");
     assert!(err.message.contains("own_packing"), "{}", err.message);
 }
+
+/// Two hosts interpolate the same strain increment to within a few ulps. The update's response
+/// must not jump there: a round increment (1e-3 at the default 1e-5 per DEM step) sits exactly
+/// on a step-count boundary, where a one-step difference changed the stress by ~3e-5 relative.
+#[test]
+fn update_is_insensitive_to_last_bit_changes_of_a_round_increment() {
+    let model = model_from_text(SCENE).unwrap();
+    let names = model.state_names();
+    let steps_at = names.iter().position(|x| *x == "dem_steps").unwrap();
+    let ulps = |x: f64, k: i64| f64::from_bits((x.to_bits() as i64 + k) as u64);
+    let base = [3.1e-4, -1e-3, 0.0];
+    let mut reference = None;
+    for k in [-3i64, -1, 0, 1, 3] {
+        let mut p = model.init_point(0).unwrap();
+        let de = [base[0], ulps(base[1], k), base[2]];
+        let r = p.update(&de).unwrap();
+        let state = p.state();
+        let (s_ref, steps_ref) = *reference.get_or_insert((r.stress, state[steps_at]));
+        assert_eq!(
+            state[steps_at], steps_ref,
+            "{k} ulps: another DEM step count"
+        );
+        for c in 0..3 {
+            let rel = (r.stress[c] - s_ref[c]).abs() / 300e3;
+            assert!(
+                rel < 1e-9,
+                "{k} ulps: stress[{c}] differs by {rel:e} relative"
+            );
+        }
+    }
+}

@@ -33,7 +33,24 @@ pub fn displacement_gradient(dstrain: &Voigt, spin: f64) -> Mat2 {
     )
 }
 
-/// Apply `dstrain` (and `spin`) to the cell over `n = ceil(max|G|/max_strain_per_step)` DEM
+/// Relative slack of the deformation step count: `n` is the smallest count whose strain per
+/// step is at most `max_strain_per_step · (1 + STEP_COUNT_SLACK)`.
+///
+/// Round increments (1e-3 at 1e-5 per step) put `max|G| / max_strain_per_step` on an integer,
+/// where a last-bit difference of `Δε` (two hosts' interpolations, two Newton iterations) would
+/// otherwise flip `n` by one and change the stress by the DEM's rate effect (~1e-5 relative).
+/// With the slack, `n` changes only where the ratio crosses `k · (1 + slack)`, far from the
+/// round numbers hosts use, and the strain per step exceeds the limit by at most 1e-9 relative.
+pub(crate) const STEP_COUNT_SLACK: f64 = 1e-9;
+
+/// Deformation steps for a displacement-gradient increment whose largest entry is `gmax`
+/// (see [`STEP_COUNT_SLACK`]); 0 for a zero increment.
+pub fn deform_step_count(gmax: f64, max_strain_per_step: f64) -> u64 {
+    let ratio = gmax / max_strain_per_step;
+    (ratio / (1.0 + STEP_COUNT_SLACK)).ceil() as u64
+}
+
+/// Apply `dstrain` (and `spin`) to the cell over `n = deform_step_count(max|G|, ..)` DEM
 /// steps, then relax at fixed cell until the unbalanced-force ratio is below the tolerance
 /// or `relax_max_steps` is reached.
 pub fn strain_update(
@@ -44,7 +61,7 @@ pub fn strain_update(
 ) -> GmResult<UpdateOutcome> {
     let g = displacement_gradient(dstrain, spin);
     let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-    let n = (gmax / spec.max_strain_per_step).ceil() as u64;
+    let n = deform_step_count(gmax, spec.max_strain_per_step);
     let h0 = a.cell.h;
     let gh = g * h0;
     for k in 1..=n {
@@ -134,5 +151,43 @@ impl Servo {
         let s = a.step_with_stress(&h)?;
         self.stress = [s[0], s[3], 0.5 * (s[1] + s[2])];
         Ok(self.stress)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_count_ignores_last_bit_changes_of_round_increments() {
+        let rate = 1e-5;
+        let de: f64 = 1e-3;
+        let below = f64::from_bits(de.to_bits() - 4);
+        let above = f64::from_bits(de.to_bits() + 4);
+        for g in [below, de, above] {
+            assert_eq!(deform_step_count(g, rate), 100, "{g:e}");
+        }
+        assert_eq!(deform_step_count(5e-4, 1e-5), 50);
+        // A real excess still adds a step, and a zero increment takes none.
+        assert_eq!(deform_step_count(1.0001e-3, rate), 101);
+        assert_eq!(deform_step_count(0.0, rate), 0);
+        assert_eq!(deform_step_count(1e-12, rate), 1);
+    }
+
+    #[test]
+    fn strain_per_step_never_exceeds_the_limit_by_more_than_the_slack() {
+        let rate = 3e-6;
+        for i in 1..2000 {
+            let g = i as f64 * 7.3e-7;
+            let n = deform_step_count(g, rate);
+            assert!(
+                g / n as f64 <= rate * (1.0 + 2.0 * STEP_COUNT_SLACK),
+                "{g:e} {n}"
+            );
+            assert!(
+                n == 1 || g / (n - 1) as f64 > rate,
+                "{g:e} {n}: one step too many"
+            );
+        }
     }
 }
