@@ -39,9 +39,31 @@ use grainmat::material::{model_from_text, TangentKind};
 use grainmat::rve::{acoustic_tensor, band_mode, critical_band};
 use std::path::PathBuf;
 
-#[path = "support/args.rs"]
-mod args;
-use args::arg;
+/// Loss of ellipticity of RVEs along the drained biaxial path.
+#[derive(clap::Parser)]
+struct Options {
+    /// Discs per RVE.
+    #[arg(long, default_value_t = 2000)]
+    particles: usize,
+    /// Packing seeds, comma-separated.
+    #[arg(long, default_value = "1,2,3", value_delimiter = ',')]
+    seeds: Vec<u64>,
+    /// Axial strain to reach.
+    #[arg(long, default_value_t = 0.04)]
+    strain: f64,
+    /// Axial strain per drained step.
+    #[arg(long, default_value_t = 2.5e-4)]
+    step: f64,
+    /// Probe the stiffness every N steps.
+    #[arg(long, default_value_t = 2)]
+    every: usize,
+    /// Strain perturbation of the central differences.
+    #[arg(long, default_value_t = 2.5e-4)]
+    h: f64,
+    /// Output folder.
+    #[arg(long, default_value = "out/bifurcation")]
+    out: PathBuf,
+}
 
 type Mat3 = [[f64; 3]; 3];
 
@@ -180,18 +202,15 @@ fn run_seed(n: usize, seed: u64, strain: f64, step: f64, every: usize, h: f64) -
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n: usize = arg(&args, "--particles", 2000);
-    let seeds: String = arg(&args, "--seeds", "1,2,3".to_string());
-    let strain: f64 = arg(&args, "--strain", 0.04);
-    let step: f64 = arg(&args, "--step", 2.5e-4);
-    let every: usize = arg(&args, "--every", 2);
-    let h: f64 = arg(&args, "--h", 2.5e-4);
-    let out: PathBuf = arg(&args, "--out", PathBuf::from("out/bifurcation"));
-    let seeds: Vec<u64> = seeds
-        .split(',')
-        .map(|s| s.parse().expect("--seeds"))
-        .collect();
+    let Options {
+        particles: n,
+        seeds,
+        strain,
+        step,
+        every,
+        h,
+        out,
+    } = clap::Parser::parse();
     std::fs::create_dir_all(&out).unwrap();
 
     let results: Vec<(u64, SeedResult)> = {

@@ -1,7 +1,7 @@
 //! The paper's Fig. 1: drained biaxial compression of dense, medium and loose RVEs from
 //! p0 = 300 kPa, computed with the engine directly (no FEM).
 //!
-//! `cargo run --release --example fig1 -- [--particles 2000] [--strain 0.15] [--out out/fig1] [--seeds 1]`
+//! `cargo run --release --example fig1 -- [--particles 2000] [--strain 0.15] [--out out/fig1] [--seed 1]`
 //!
 //! Writes `<state>.csv` per sample, `summary.json` and `fig1.png` (q/p and εv against axial
 //! strain). Signs: εv compression positive, so dilation is negative.
@@ -14,16 +14,30 @@ use grainmat::rve::element::{run_element_test, ElementTest, Record};
 use grainmat::rve::{generate, PackingState, RveScene};
 use std::path::PathBuf;
 
-#[path = "support/args.rs"]
-mod args;
-use args::arg;
+/// Drained biaxial compression of dense, medium and loose RVEs (the paper's Fig. 1).
+#[derive(clap::Parser)]
+struct Options {
+    /// Discs per RVE.
+    #[arg(long, default_value_t = 2000)]
+    particles: usize,
+    /// Axial strain to reach.
+    #[arg(long, default_value_t = 0.15)]
+    strain: f64,
+    /// Output folder.
+    #[arg(long, default_value = "out/fig1")]
+    out: PathBuf,
+    /// Packing seed (the same for the three states).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let particles: usize = arg(&args, "--particles", 2000);
-    let strain: f64 = arg(&args, "--strain", 0.15);
-    let out: PathBuf = arg(&args, "--out", PathBuf::from("out/fig1"));
-    let seed: u64 = arg(&args, "--seed", 1);
+    let Options {
+        particles,
+        strain,
+        out,
+        seed,
+    } = clap::Parser::parse();
     std::fs::create_dir_all(&out).unwrap();
     let states = [
         ("dense", PackingState::Dense, plot::RED),

@@ -14,16 +14,26 @@
 use grainmat::material::model_from_text;
 use grainmat::material::probe::drained_step;
 
-#[path = "support/args.rs"]
-mod args;
-use args::arg;
+/// Noise of the RVE response to small strain changes along the drained path.
+#[derive(clap::Parser)]
+struct Options {
+    /// Discs per RVE.
+    #[arg(long, default_value_t = 400)]
+    particles: usize,
+    /// Packing seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Axial strains at which the noise is measured, comma-separated.
+    #[arg(long, default_value = "0.01,0.02,0.03", value_delimiter = ',')]
+    at: Vec<f64>,
+}
 
 fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let n: usize = arg(&args, "--particles", 400);
-    let seed: u64 = arg(&args, "--seed", 1);
-    let at: String = arg(&args, "--at", "0.01,0.02,0.03".to_string());
-    let targets: Vec<f64> = at.split(',').map(|s| s.parse().expect("--at")).collect();
+    let Options {
+        particles: n,
+        seed,
+        at: targets,
+    } = clap::Parser::parse();
     let scene = format!(
         "[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {n}\n[law.rve.packing]\nseed = {seed}\nstate = \"dense\"\n"
     );

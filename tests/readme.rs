@@ -17,9 +17,16 @@ fn readme_dem_rve_scene_is_valid_and_answers_the_quick_start_increment() {
     assert_eq!(model.law(), "dem_rve");
     let mut p = model.init_point(0).unwrap();
     let s0 = p.stress();
-    assert!((s0[0] + 3e5).abs() < 0.01 * 3e5 && (s0[1] + 3e5).abs() < 0.01 * 3e5, "{s0:?}");
+    assert!(
+        (s0[0] + 3e5).abs() < 0.01 * 3e5 && (s0[1] + 3e5).abs() < 0.01 * 3e5,
+        "{s0:?}"
+    );
     let r = p.update(&[0.0, -1e-3, 0.0]).unwrap();
-    assert!(r.stress[1] < s0[1], "vertical compression raises |σyy|: {:?}", r.stress);
+    assert!(
+        r.stress[1] < s0[1],
+        "vertical compression raises |σyy|: {:?}",
+        r.stress
+    );
     assert_eq!(r.step_ratio, 1.0);
 }
 
@@ -51,7 +58,10 @@ fn documentation_links_point_at_files_that_exist() {
             }
             let path = target.split('#').next().unwrap();
             if !page.parent().unwrap().join(path).exists() {
-                missing.push(format!("{} -> {path}", page.strip_prefix(root).unwrap().display()));
+                missing.push(format!(
+                    "{} -> {path}",
+                    page.strip_prefix(root).unwrap().display()
+                ));
             }
         }
     }
