@@ -44,6 +44,7 @@ fn main() {
                 let test = ElementTest::Biaxial {
                     axial_strain: strain,
                     confining: 300e3,
+                    shear: Default::default(),
                 };
                 let (rows, s) = run_element_test(&mut a, &test, 1e-5, 200, &mut |_, _| {}).expect("biaxial");
                 eprintln!("{name}: e0 = {:.3}, peak q/p = {:.3} at {:.2} %, residual q/p = {:.3}, final εv = {:.2} %",

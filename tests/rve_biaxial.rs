@@ -1,7 +1,7 @@
 //! The paper's Fig. 1 behaviour at CI size: drained biaxial compression from 300 kPa of dense,
 //! medium and loose 400-disc RVEs.
 
-use grainmat::rve::element::{run_element_test, ElementSummary, ElementTest};
+use grainmat::rve::element::{run_element_test, CellShear, ElementSummary, ElementTest};
 use grainmat::rve::{generate, PackingState, RveScene};
 
 /// The summary and the largest raw q/p over the first 4 % of axial strain.
@@ -14,6 +14,7 @@ fn biaxial(state: PackingState, seed: u64) -> (ElementSummary, f64) {
     let test = ElementTest::Biaxial {
         axial_strain: 0.12,
         confining: 300e3,
+        shear: CellShear::Fixed,
     };
     let (rows, s) = run_element_test(&mut a, &test, 1e-5, 200, &mut |_, _| {}).unwrap();
     assert_eq!(s.e0, rep.e0);
@@ -128,4 +129,169 @@ fn bad_scenes_are_refused_with_the_reason() {
     scene.particles.count = 3; // a cell of 3 discs cannot hold a 6 mm disc twice its cutoff
     let e = generate(&scene, &mut |_, _| {}).unwrap_err();
     assert!(e.message.contains("too small"), "{}", e.message);
+}
+
+/// A 400-disc dense RVE to 3 % axial strain at 300 kPa with the cell's shear `shear`.
+fn short_biaxial(shear: CellShear) -> (Vec<grainmat::rve::element::Record>, ElementSummary, f64) {
+    let mut scene = RveScene::default();
+    scene.particles.count = 400;
+    scene.packing.seed = 1;
+    let (mut a, rep) = generate(&scene, &mut |_, _| {}).unwrap();
+    let test = ElementTest::Biaxial {
+        axial_strain: 0.03,
+        confining: 300e3,
+        shear,
+    };
+    let (rows, s) = run_element_test(&mut a, &test, 1e-5, 50, &mut |_, _| {}).unwrap();
+    (rows, s, rep.e0)
+}
+
+#[test]
+fn fixed_shear_keeps_gamma_zero_free_keeps_shear_stress_zero_both_agree_to_the_peak() {
+    let (fixed, sf, e0) = short_biaxial(CellShear::Fixed);
+    let (free, sr, _) = short_biaxial(CellShear::Free);
+    assert_eq!(sf.cell_shear, Some(CellShear::Fixed));
+    assert_eq!(sr.cell_shear, Some(CellShear::Free));
+    assert_eq!(fixed.len(), free.len());
+    // Fixed: the cell never shears (γxy = 0 to round-off), while the packing carries a shear
+    // stress (so the condition is a real constraint, not a side effect of symmetry).
+    for r in &fixed {
+        assert!(r.strain[2].abs() < 1e-12, "fixed: γxy = {:e}", r.strain[2]);
+    }
+    assert!(sf.max_abs_shear_strain < 1e-12, "{sf:?}");
+    assert!(
+        sf.max_abs_shear_stress_ratio > 5e-3,
+        "fixed: σxy/p up to {sf:?}"
+    );
+    // Free: the servo holds σxy near zero (0.5 % of p at any record) and the cell shears.
+    for r in free.iter().skip(1) {
+        assert!(
+            r.stress[2].abs() < 5e-3 * r.p,
+            "free: σxy/p = {} at step {}",
+            r.stress[2] / r.p,
+            r.step
+        );
+    }
+    assert!(
+        sr.max_abs_shear_strain > 1e-4,
+        "free: the cell did not shear: {sr:?}"
+    );
+    // Both are the same test up to the peak (q/p within 0.01 up to 1.5 % axial strain, the peaks
+    // within 3 %), and both are drained at 300 kPa.
+    for (a, b) in fixed.iter().zip(&free) {
+        assert_eq!(a.step, b.step);
+        if -a.strain[1] <= 0.015 && a.p > 0.0 {
+            let d = a.q / a.p - b.q / b.p;
+            assert!(d.abs() < 0.01, "q/p differs by {d} at step {}", a.step);
+        }
+    }
+    assert!(
+        (sf.peak_q_over_p - sr.peak_q_over_p).abs() < 0.03 * sf.peak_q_over_p,
+        "peaks: fixed {sf:?}, free {sr:?}"
+    );
+    assert!(sf.peak_q_over_p > 0.4, "dense peak {sf:?}");
+    for r in fixed.iter().chain(&free).skip(1) {
+        assert!(
+            (r.stress[0] + 300e3).abs() < 0.05 * 300e3,
+            "σxx {}",
+            r.stress[0]
+        );
+    }
+    // εv is the exact area change: the void ratio follows e = (1 + e0)(1 − εv) − 1.
+    for r in fixed.iter().chain(&free) {
+        let e = (1.0 + e0) * (1.0 - r.eps_v) - 1.0;
+        assert!((e - r.void_ratio).abs() < 1e-9, "{e} vs {}", r.void_ratio);
+    }
+}
+
+#[test]
+fn element_tests_default_to_fixed_shear() {
+    let t: ElementTest =
+        serde_json::from_str(r#"{"kind":"biaxial","axial_strain":0.1,"confining":3e5}"#).unwrap();
+    assert_eq!(
+        t,
+        ElementTest::Biaxial {
+            axial_strain: 0.1,
+            confining: 3e5,
+            shear: CellShear::Fixed
+        }
+    );
+    let t: ElementTest =
+        serde_json::from_str(r#"{"kind":"isotropic","p_final":6e5,"shear":"free"}"#).unwrap();
+    assert_eq!(
+        t,
+        ElementTest::Isotropic {
+            p_final: 6e5,
+            shear: CellShear::Free
+        }
+    );
+    assert!(serde_json::from_str::<ElementTest>(
+        r#"{"kind":"biaxial","axial_strain":0.1,"confining":3e5,"shear":"sideways"}"#
+    )
+    .is_err());
+}
+
+#[test]
+fn cli_summary_records_the_shear_condition() {
+    let dir = std::env::temp_dir().join(format!("grainmat-rve-shear-{}", std::process::id()));
+    let bin = env!("CARGO_BIN_EXE_grainmat");
+    let run = |args: &[&str]| {
+        let out = std::process::Command::new(bin).args(args).output().unwrap();
+        assert!(
+            out.status.success(),
+            "{args:?}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    };
+    let pack = dir.join("pack");
+    let pack_s = pack.to_str().unwrap();
+    run(&[
+        "pack",
+        "--particles",
+        "200",
+        "--seed",
+        "3",
+        "--out",
+        pack_s,
+        "--quiet",
+    ]);
+    let packing = pack.join("packing.json");
+    for (flag, want) in [
+        (None, "fixed"),
+        (Some("free"), "free"),
+        (Some("fixed"), "fixed"),
+    ] {
+        let out = dir.join(format!("rve-{want}-{}", flag.is_some()));
+        let mut args = vec![
+            "rve",
+            "--packing",
+            packing.to_str().unwrap(),
+            "--strain",
+            "0.002",
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ];
+        if let Some(f) = flag {
+            args.extend(["--shear", f]);
+        }
+        run(&args);
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                .unwrap();
+        assert_eq!(s["cell_shear"], want, "{s}");
+        assert_eq!(s["test"]["shear"], want, "{s}");
+    }
+    let bad = std::process::Command::new(bin)
+        .args([
+            "rve",
+            "--packing",
+            packing.to_str().unwrap(),
+            "--shear",
+            "sideways",
+        ])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    let _ = std::fs::remove_dir_all(&dir);
 }

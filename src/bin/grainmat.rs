@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use grainmat::dem::{Assembly, ContactParams, IntegrationParams, Particles, PeriodicCell};
 use grainmat::error::{parse_scene, GmError, GmResult};
 use grainmat::rve::driver::strain_update;
-use grainmat::rve::element::{run_element_test, ElementTest, Record};
+use grainmat::rve::element::{run_element_test, CellShear, ElementTest, Record};
 use grainmat::rve::{generate, homogenize, PackingState, RveScene};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
@@ -103,6 +103,11 @@ enum Command {
         /// Total strain of the `path` test: "exx,eyy,gxy" (extension positive, engineering shear).
         #[arg(long, default_value = "0.0,-0.02,0.0")]
         path: String,
+        /// The cell's shear condition of the biaxial and isotropic tests: `fixed` holds the shear
+        /// strain at zero (the standard periodic biaxial test), `free` holds the shear stress at
+        /// zero and lets the cell shear.
+        #[arg(long, value_enum, default_value = "fixed")]
+        shear: ShearArg,
         /// Largest strain per DEM step.
         #[arg(long, default_value_t = 1e-5)]
         rate: f64,
@@ -141,6 +146,12 @@ enum Command {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum ShearArg {
+    Fixed,
+    Free,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum TestArg {
     Biaxial,
     Isotropic,
@@ -166,6 +177,7 @@ fn main() {
             confining,
             p_final,
             path,
+            shear,
             rate,
             record_every,
             common,
@@ -177,6 +189,7 @@ fn main() {
             confining,
             p_final,
             &path,
+            shear,
             rate,
             record_every,
             &common,
@@ -490,6 +503,7 @@ fn cmd_rve(
     confining: Option<f64>,
     p_final: f64,
     path: &str,
+    shear: ShearArg,
     rate: f64,
     record_every: u64,
     common: &Common,
@@ -497,12 +511,17 @@ fn cmd_rve(
     let t0 = Instant::now();
     let (mut a, p0) = load_or_make(packing, make, common.quiet)?;
     let confining = confining.unwrap_or(p0);
+    let shear = match shear {
+        ShearArg::Fixed => CellShear::Fixed,
+        ShearArg::Free => CellShear::Free,
+    };
     let test = match test {
         TestArg::Biaxial => ElementTest::Biaxial {
             axial_strain: strain,
             confining,
+            shear,
         },
-        TestArg::Isotropic => ElementTest::Isotropic { p_final },
+        TestArg::Isotropic => ElementTest::Isotropic { p_final, shear },
         TestArg::SimpleShear => ElementTest::SimpleShear {
             shear_strain: strain,
             normal_stress: confining,

@@ -7,18 +7,54 @@ use super::driver::{Control, Servo};
 use super::homogenize::homogenize;
 use crate::dem::Assembly;
 use crate::error::{GmError, GmResult};
-use crate::math::{deviatoric_strain, volumetric_strain, Voigt};
+use crate::math::{deviatoric_strain, Voigt};
 use serde::{Deserialize, Serialize};
+
+/// The periodic cell's shear condition during a biaxial or isotropic element test.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CellShear {
+    /// The cell's shear strain is held at zero (`γxy = 0`, no cell rotation): the standard
+    /// periodic biaxial test (YADE's `PeriTriaxController` with a diagonal strain rate) and the
+    /// strain a Gauss point on a symmetry axis of an FEM sample sees. The shear stress is
+    /// whatever the packing carries.
+    #[default]
+    Fixed,
+    /// The shear stress is servo-held at zero (`σxy = 0`): the cell shears freely, so an RVE
+    /// can localize into one shear band across the period.
+    Free,
+}
+
+impl CellShear {
+    /// The control of the xy component.
+    fn control(self) -> Control {
+        match self {
+            CellShear::Fixed => Control::StrainPerStep(0.0),
+            CellShear::Free => Control::Stress(0.0),
+        }
+    }
+}
 
 /// Which element test.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum ElementTest {
     /// Axial (yy) compression to `axial_strain` (> 0, compression) at constant lateral stress
-    /// `σxx = −confining` (Pa, compression positive) and zero shear stress.
-    Biaxial { axial_strain: f64, confining: f64 },
-    /// Isotropic compression from the current state to mean stress `p_final` (Pa, compression positive).
-    Isotropic { p_final: f64 },
+    /// `σxx = −confining` (Pa, compression positive), with the cell's shear condition `shear`
+    /// (default: fixed, `γxy = 0`).
+    Biaxial {
+        axial_strain: f64,
+        confining: f64,
+        #[serde(default)]
+        shear: CellShear,
+    },
+    /// Isotropic compression from the current state to mean stress `p_final` (Pa, compression
+    /// positive), with the cell's shear condition `shear` (default: fixed).
+    Isotropic {
+        p_final: f64,
+        #[serde(default)]
+        shear: CellShear,
+    },
     /// Simple shear to engineering shear strain `shear_strain` at constant normal stress
     /// `σyy = −normal_stress` and `εxx = 0`.
     SimpleShear {
@@ -33,11 +69,16 @@ pub enum ElementTest {
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Record {
     pub step: u64,
-    /// Cell strain since the start of the test (Voigt, engineering shear, extension positive).
+    /// Cell strain since the start of the test, `F − I` with `F = H H_start⁻¹` (Voigt:
+    /// `Fxx − 1`, `Fyy − 1`, `Fxy + Fyx`; extension positive). For a biaxial test `−strain[1]`
+    /// is the engineering axial strain.
     pub strain: Voigt,
     pub stress: Voigt,
     pub p: f64,
     pub q: f64,
+    /// Volumetric (area) strain since the start, `1 − det F = −ΔA/A₀` (compression positive):
+    /// exact at any strain, and `e = (1 + e₀)(1 − εv) − 1`. (The small-strain sum
+    /// `−(εxx + εyy)` differs from it by `εxx·εyy − …`, more than 1 % at 10 % axial strain.)
     pub eps_v: f64,
     pub eps_q: f64,
     pub void_ratio: f64,
@@ -96,6 +137,15 @@ pub struct ElementSummary {
     pub final_volumetric_strain: f64,
     /// Largest εv reached (compression positive).
     pub max_contraction: f64,
+    /// Coordination number at the end (all discs, and without rattlers).
+    pub final_coordination: f64,
+    pub final_coordination_nonrattler: f64,
+    /// The cell's shear condition (biaxial and isotropic tests; `None` for simple shear and
+    /// strain paths, where the test prescribes the shear strain).
+    pub cell_shear: Option<CellShear>,
+    /// Largest `|γxy|` and largest `|σxy|/p` over the records.
+    pub max_abs_shear_strain: f64,
+    pub max_abs_shear_stress_ratio: f64,
     pub dem_steps: u64,
     pub wall_s: f64,
 }
@@ -110,7 +160,7 @@ fn record(a: &Assembly, step: u64, h_start: &crate::math::Mat2) -> Record {
         stress: h.stress,
         p: h.p,
         q: h.q,
-        eps_v: volumetric_strain(&strain),
+        eps_v: 1.0 - f.determinant(),
         eps_q: deviatoric_strain(&strain),
         void_ratio: h.void_ratio,
         coordination: h.coordination,
@@ -147,6 +197,7 @@ pub fn run_element_test(
         ElementTest::Biaxial {
             axial_strain,
             confining,
+            shear,
         } => {
             let n = (axial_strain.abs() / rate).ceil() as u64;
             // Per-step factor so that the engineering axial strain after n steps is exact.
@@ -154,7 +205,7 @@ pub fn run_element_test(
             let ctrl = [
                 Control::Stress(-confining),
                 Control::StrainPerStep(-per_step),
-                Control::Stress(0.0),
+                shear.control(),
             ];
             // The servo's rate limit must let it follow dilation.
             servo.max_strain_per_step = 5.0 * rate;
@@ -185,11 +236,11 @@ pub fn run_element_test(
                 }
             }
         }
-        ElementTest::Isotropic { p_final } => {
+        ElementTest::Isotropic { p_final, shear } => {
             let ctrl = [
                 Control::Stress(-p_final),
                 Control::Stress(-p_final),
-                Control::Stress(0.0),
+                shear.control(),
             ];
             let max_steps = 2_000_000u64;
             let mut k = 0;
@@ -260,6 +311,15 @@ pub fn run_element_test(
     let residual = tail.iter().sum::<f64>() / tail.len().max(1) as f64;
     let max_contraction = rows.iter().fold(0.0f64, |m, r| m.max(r.eps_v));
     let last = rows.last().unwrap();
+    let cell_shear = match *test {
+        ElementTest::Biaxial { shear, .. } | ElementTest::Isotropic { shear, .. } => Some(shear),
+        _ => None,
+    };
+    let max_abs_shear_strain = rows.iter().fold(0.0f64, |m, r| m.max(r.strain[2].abs()));
+    let max_abs_shear_stress_ratio = rows
+        .iter()
+        .filter(|r| r.p > 0.0)
+        .fold(0.0f64, |m, r| m.max(r.stress[2].abs() / r.p));
     let summary = ElementSummary {
         e0,
         peak_q_over_p: peak,
@@ -267,6 +327,11 @@ pub fn run_element_test(
         final_q_over_p: residual,
         final_volumetric_strain: last.eps_v,
         max_contraction,
+        final_coordination: last.coordination,
+        final_coordination_nonrattler: last.coordination_nonrattler,
+        cell_shear,
+        max_abs_shear_strain,
+        max_abs_shear_stress_ratio,
         dem_steps: a.steps - steps0,
         wall_s: t0.elapsed().as_secs_f64(),
     };
