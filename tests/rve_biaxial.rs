@@ -295,3 +295,36 @@ fn cli_summary_records_the_shear_condition() {
     assert!(!bad.status.success());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn isotropic_compression_takes_the_shear_condition_too() {
+    let mut scene = RveScene::default();
+    scene.particles.count = 200;
+    scene.packing.seed = 2;
+    let (a0, _) = generate(&scene, &mut |_, _| {}).unwrap();
+    for shear in [CellShear::Fixed, CellShear::Free] {
+        let mut a = a0.clone();
+        let test = ElementTest::Isotropic {
+            p_final: 400e3,
+            shear,
+        };
+        let (rows, s) = run_element_test(&mut a, &test, 1e-5, 20, &mut |_, _| {}).unwrap();
+        assert_eq!(s.cell_shear, Some(shear));
+        let last = rows.last().unwrap();
+        assert!(
+            (last.p - 400e3).abs() < 0.01 * 400e3,
+            "{shear:?}: p = {}",
+            last.p
+        );
+        // Isotropic compression contracts.
+        assert!(last.eps_v > 0.0, "{shear:?}: εv = {}", last.eps_v);
+        match shear {
+            CellShear::Fixed => assert!(s.max_abs_shear_strain < 1e-12, "{s:?}"),
+            CellShear::Free => assert!(
+                last.stress[2].abs() < 5e-3 * last.p,
+                "free: σxy/p = {}",
+                last.stress[2] / last.p
+            ),
+        }
+    }
+}

@@ -118,7 +118,42 @@ def fmt(v, f):
 
 
 def label(code, shear):
-    return f"{'grainmat' if code == 'grainmat' else 'YADE'} ({shear} shear)"
+    name = "grainmat" if code == "grainmat" else "YADE"
+    base, _, extra = shear.partition("-")
+    extra = f", {extra.replace('rate', 'strain rate ×')}" if extra else ""
+    return f"{name} ({base} shear{extra})"
+
+
+def paired(out, runs, n, seeds, va, vb):
+    """Per-seed differences va - vb on the same packings."""
+    pairs = []
+    for s in seeds:
+        g = [r for r in runs if r["n"] == n and r["seed"] == s and (r["code"], r["shear"]) == va]
+        y = [r for r in runs if r["n"] == n and r["seed"] == s and (r["code"], r["shear"]) == vb]
+        if g and y:
+            pairs.append((g[0]["m"], y[0]["m"]))
+    if len(pairs) < 2:
+        return
+    out.append(f"#### {n} discs: {label(*va)} − {label(*vb)}, paired by packing ({len(pairs)} seeds)")
+    out.append("")
+    out.append(f"| measure | mean difference | std of the differences | {label(*vb)}: std over seeds | "
+               "ratio of means |")
+    out.append("|---|---:|---:|---:|---:|")
+    for k, name, f in COLS[:8]:
+        d = [g[k] - y[k] for g, y in pairs]
+        ys = [y[k] for _, y in pairs]
+        gs = [g[k] for g, _ in pairs]
+        ratio = statistics.mean(gs) / statistics.mean(ys) if statistics.mean(ys) != 0 else float("nan")
+        out.append(f"| {name} | {fmt(statistics.mean(d), f)} | {fmt(statistics.stdev(d), f)} | "
+                   f"{fmt(statistics.stdev(ys), f)} | {ratio:.3f} |")
+    d_new = [g["dil"] / y["dil"] for g, y in pairs]
+    out.append(f"| dilation 2–10 %: ratio per seed | | | | {' / '.join(f'{x:.2f}' for x in d_new)} |")
+    if va == ("grainmat", "fixed") and vb[0] == "yade":
+        # what a comparison of grainmat's former eps_v column with YADE's volume change shows
+        d_old = [g["dil_small"] / y["dil"] for g, y in pairs]
+        out.append("| dilation 2–10 % with grainmat's former εv = −(εxx+εyy) against YADE's area change: "
+                   f"ratio per seed | | | | {' / '.join(f'{x:.2f}' for x in d_old)} |")
+    out.append("")
 
 
 def main():
@@ -182,34 +217,11 @@ def main():
                 cells.append(f"{fmt(mu, f)} ± {fmt(sd, f)}")
             out.append(f"| {label(*v)} | {len(rr)} | " + " | ".join(cells) + " |")
         out.append("")
-        # Paired differences grainmat - YADE on the same packings (fixed shear)
-        pairs = []
-        for s in seeds:
-            g = [r for r in runs if r["n"] == n and r["seed"] == s and r["code"] == "grainmat" and r["shear"] == "fixed"]
-            y = [r for r in runs if r["n"] == n and r["seed"] == s and r["code"] == "yade" and r["shear"] == "fixed"]
-            if g and y:
-                pairs.append((g[0]["m"], y[0]["m"]))
-        if len(pairs) >= 2:
-            out.append(f"#### {n} discs: grainmat − YADE, fixed shear, paired by packing ({len(pairs)} seeds)")
-            out.append("")
-            out.append("| measure | mean difference | std of the differences | YADE's seed-to-seed std | "
-                       "ratio of means (grainmat / YADE) |")
-            out.append("|---|---:|---:|---:|---:|")
-            for k, name, f in [COLS[0], COLS[1], COLS[2], COLS[3], COLS[4], COLS[5], COLS[6], COLS[7]]:
-                d = [g[k] - y[k] for g, y in pairs]
-                ys = [y[k] for _, y in pairs]
-                gs = [g[k] for g, _ in pairs]
-                ratio = statistics.mean(gs) / statistics.mean(ys) if statistics.mean(ys) != 0 else float("nan")
-                out.append(f"| {name} | {fmt(statistics.mean(d), f)} | {fmt(statistics.stdev(d), f)} | "
-                           f"{fmt(statistics.stdev(ys), f)} | {ratio:.3f} |")
-            # the measure the local trial compared: grainmat's old small-strain sum vs YADE's area change
-            d_old = [g["dil_small"] / y["dil"] for g, y in pairs]
-            d_new = [g["dil"] / y["dil"] for g, y in pairs]
-            out.append(f"| dilation 2–10 %, grainmat's former small-strain εv = −(εxx+εyy) against YADE's area change "
-                       f"(ratio per seed) | | | | {' / '.join(f'{x:.2f}' for x in d_old)} |")
-            out.append(f"| dilation 2–10 %, area change in both (ratio per seed) | | | | "
-                       f"{' / '.join(f'{x:.2f}' for x in d_new)} |")
-            out.append("")
+        seeds = sorted({r["seed"] for r in runs if r["n"] == n})
+        for va, vb in [(("grainmat", "fixed"), ("yade", "fixed")),
+                       (("grainmat", "fixed"), ("grainmat", "fixed-rate1.001")),
+                       (("grainmat", "fixed"), ("grainmat", "free"))]:
+            paired(out, runs, n, seeds, va, vb)
     text = "\n".join(out) + "\n"
     if a.results:
         with open(a.results, "w") as f:
@@ -229,24 +241,43 @@ def plot(runs, variants, sizes, path):
         return
     colours = {("grainmat", "fixed"): "tab:red", ("yade", "fixed"): "tab:blue",
                ("grainmat", "free"): "tab:orange", ("yade", "free"): "tab:cyan"}
+    grid = [0.001 * k for k in range(0, 101)]  # axial strain 0-10 %
     fig, axes = plt.subplots(2, len(sizes), figsize=(6.0 * len(sizes), 8.0), squeeze=False, sharex=True)
+
+    def band(ax, rr, key, scale, colour, ls, text, lw=1.6):
+        curves = [[scale * interp(r["rows"], key, x) for x in grid] for r in rr]
+        mean = [statistics.mean(c[k] for c in curves) for k in range(len(grid))]
+        x = [100 * g for g in grid]
+        if len(curves) > 1:
+            sd = [statistics.stdev(c[k] for c in curves) for k in range(len(grid))]
+            ax.fill_between(x, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
+                            color=colour, alpha=0.12, lw=0)
+        for c in curves:
+            ax.plot(x, c, color=colour, lw=0.5, alpha=0.35, ls=ls)
+        ax.plot(x, mean, color=colour, lw=lw, ls=ls, label=text)
+
     for c, n in enumerate(sizes):
         for v in variants:
             rr = [r for r in runs if r["n"] == n and (r["code"], r["shear"]) == v]
-            for i, r in enumerate(rr):
-                a = [100 * x["a"] for x in r["rows"]]
-                kw = dict(color=colours.get(v, "k"), lw=0.9, alpha=0.8,
-                          ls="-" if v[1] == "fixed" else "--",
-                          label=f"{label(*v)}, {len(rr)} seeds" if i == 0 else None)
-                axes[0][c].plot(a, [x["qp"] for x in r["rows"]], **kw)
-                axes[1][c].plot(a, [100 * x["ev"] for x in r["rows"]], **kw)
-        axes[0][c].set_title(f"{n} discs, drained biaxial at 300 kPa")
+            if not rr:
+                continue
+            ls = "-" if v[1] == "fixed" else "--"
+            text = f"{label(*v)}: mean of {len(rr)} seeds ± 1 sd"
+            band(axes[0][c], rr, "qp", 1.0, colours.get(v, "k"), ls, text)
+            band(axes[1][c], rr, "ev", 100.0, colours.get(v, "k"), ls, text)
+        old = [r for r in runs if r["n"] == n and (r["code"], r["shear"]) == ("grainmat", "fixed")]
+        if old:
+            curves = [[100 * interp(r["rows"], "ev_small", x) for x in grid] for r in old]
+            mean = [statistics.mean(cv[k] for cv in curves) for k in range(len(grid))]
+            axes[1][c].plot([100 * g for g in grid], mean, color="tab:red", lw=1.2, ls=":",
+                            label="grainmat (fixed shear), former εv = −(εxx + εyy): mean")
+        axes[0][c].set_title(f"{n} discs, dense, drained biaxial at 300 kPa")
         axes[0][c].set_ylabel("q/p")
-        axes[1][c].set_ylabel("εv = 1 − det F (%), compression +")
+        axes[1][c].set_ylabel("volumetric strain εv = 1 − det F (%), compression +")
         axes[1][c].set_xlabel("axial strain (%)")
         for ax in (axes[0][c], axes[1][c]):
             ax.grid(alpha=0.3)
-        axes[0][c].legend(fontsize=8)
+            ax.legend(fontsize=7, loc="lower left" if ax is axes[1][c] else "lower right")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     sys.stderr.write(f"fidelity.py: plot written to {path}\n")

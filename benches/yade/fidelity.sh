@@ -9,7 +9,8 @@
 #   1. make (or reuse) a packing: grainmat pack --particles N --seed SEED --state STATE
 #      (packing.json for grainmat, packing.csv for YADE)
 #   2. grainmat rve --test biaxial --strain STRAIN --confining CONFINING --rate RATE
-#      --shear fixed, and again with --shear free
+#      --shear fixed, and again with --shear free; with PERTURB=1 also --shear fixed at a strain
+#      rate 1.001 x RATE (the scatter between two trajectories of one code on one packing)
 #   3. yade -j1 -n -x benches/yade/yade_biaxial.py on the same packing.csv with grainmat's dt, the
 #      same strain per step, the same servo of the lateral stress and the cell's shear fixed
 #      (YADE_SHEAR="fixed free" adds YADE's free-shear run); one YADE job at a time
@@ -20,6 +21,7 @@
 #
 # Environment knobs: SIZES ("400 2000"), SEEDS ("1 2 3"), STATE (dense), STRAIN (0.1),
 # RATE (1e-5: grainmat rve's default strain per step), CONFINING (300e3), YADE_SHEAR (fixed),
+# PERTURB (1: also grainmat at 1.001 x RATE, the same test on another chaotic trajectory),
 # WORK (target/yade-fidelity), RESULTS (benches/yade/results/fidelity.md),
 # PLOT (docs/img/fidelity-yade.png), NICE (10), REUSE (1: keep the runs whose output exists), YADE (yade), GRAINMAT (a grainmat binary to use
 # instead of building target/release/grainmat), PYTHON (a python3 with matplotlib; default: the
@@ -42,6 +44,7 @@ RESULTS="${RESULTS:-$here/results/fidelity.md}"
 PLOT="${PLOT:-$root/docs/img/fidelity-yade.png}"
 NICE="${NICE:-10}"
 REUSE="${REUSE:-0}"
+PERTURB="${PERTURB:-1}"
 YADE="${YADE:-yade}"
 GM="${GRAINMAT:-$root/target/release/grainmat}"
 
@@ -77,6 +80,17 @@ for n in $SIZES; do
         --confining "$CONFINING" --rate "$RATE" --shear "$shear" --out "$dir/grainmat-$shear" --json --quiet |
         tail -n 1 >"$dir/grainmat-$shear.json"
     done
+    if [[ "$PERTURB" == 1 ]]; then
+      # the same test at a strain rate 1.001 x RATE: physically the same, a different chaotic
+      # trajectory; its scatter against the first run is the scale any two codes can agree to
+      runs+=("grainmat,fixed-rate1.001,$n,$seed,$dir/grainmat-fixed-rate1.001/rve.csv")
+      if [[ "$REUSE" != 1 || ! -f "$dir/grainmat-fixed-rate1.001/rve.csv" ]]; then
+        echo "== N=$n seed $seed: grainmat rve --shear fixed --rate 1.001 x $RATE" >&2
+        nice -n "$NICE" "$GM" rve --packing "$dir/packing.json" --test biaxial --strain "$STRAIN" \
+          --confining "$CONFINING" --rate "$("$PYTHON" -c "print(repr(1.001 * $RATE))")" --shear fixed \
+          --out "$dir/grainmat-fixed-rate1.001" --json --quiet | tail -n 1 >"$dir/grainmat-fixed-rate1.001.json"
+      fi
+    fi
     for shear in $YADE_SHEAR; do
       runs+=("yade,$shear,$n,$seed,$dir/yade-$shear.csv")
       [[ "$REUSE" == 1 && -f "$dir/yade-$shear.csv" ]] && continue
@@ -95,7 +109,7 @@ machine="$WORK/machine.md"
   git -C "$root" diff --quiet HEAD -- src Cargo.toml Cargo.lock || gmv="$gmv with uncommitted changes in src/"
   [[ -n "${GRAINMAT:-}" ]] && gmv="binary $GRAINMAT"
   echo "- grainmat $gmv; YADE $("$YADE" --version 2>/dev/null | sed -n 's/^Yade version: *//p' | head -n1) (Debian package)"
-  echo "- \`SIZES=\"$SIZES\" SEEDS=\"$SEEDS\" STATE=$STATE STRAIN=$STRAIN RATE=$RATE CONFINING=$CONFINING YADE_SHEAR=\"$YADE_SHEAR\" bash benches/yade/fidelity.sh\`"
+  echo "- \`SIZES=\"$SIZES\" SEEDS=\"$SEEDS\" STATE=$STATE STRAIN=$STRAIN RATE=$RATE CONFINING=$CONFINING YADE_SHEAR=\"$YADE_SHEAR\" PERTURB=$PERTURB bash benches/yade/fidelity.sh\`"
 } >"$machine"
 
 "$PYTHON" "$here/fidelity.py" --machine "$machine" --results "$RESULTS" --plot "$PLOT" "${runs[@]}"
