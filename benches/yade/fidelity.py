@@ -259,8 +259,8 @@ def plot(runs, variants, sizes, path):
     for c, n in enumerate(sizes):
         for v in variants:
             rr = [r for r in runs if r["n"] == n and (r["code"], r["shear"]) == v]
-            if not rr:
-                continue
+            if not rr or "-" in v[1]:
+                continue  # the strain-rate variants are in the tables only
             ls = "-" if v[1] == "fixed" else "--"
             text = f"{label(*v)}: mean of {len(rr)} seeds ± 1 sd"
             band(axes[0][c], rr, "qp", 1.0, colours.get(v, "k"), ls, text)

@@ -10,18 +10,22 @@
 #      (packing.json for grainmat, packing.csv for YADE)
 #   2. grainmat rve --test biaxial --strain STRAIN --confining CONFINING --rate RATE
 #      --shear fixed, and again with --shear free; with PERTURB=1 also --shear fixed at a strain
-#      rate 1.001 x RATE (the scatter between two trajectories of one code on one packing)
+#      rate 1.001 x RATE (the scatter between two trajectories of one code on one packing), and
+#      at the slower rates of SLOW
 #   3. yade -j1 -n -x benches/yade/yade_biaxial.py on the same packing.csv with grainmat's dt, the
 #      same strain per step, the same servo of the lateral stress and the cell's shear fixed
-#      (YADE_SHEAR="fixed free" adds YADE's free-shear run); one YADE job at a time
+#      (and with it free at the sizes in YADE_FREE_SIZES); one YADE job at a time
 # then benches/yade/fidelity.py tabulates both codes with the same definitions (per-seed table,
 # means and seed scatter, paired differences) into RESULTS and plots q/p and volumetric strain
 # against axial strain (PLOT; needs matplotlib, e.g. Debian's python3-matplotlib, which the
 # yade package pulls in).
 #
 # Environment knobs: SIZES ("400 2000"), SEEDS ("1 2 3"), STATE (dense), STRAIN (0.1),
-# RATE (1e-5: grainmat rve's default strain per step), CONFINING (300e3), YADE_SHEAR (fixed),
+# RATE (1e-5: grainmat rve's default strain per step), CONFINING (300e3), YADE_FREE_SIZES ("400":
+# the disc counts at which YADE also runs with the cell's shear free),
 # PERTURB (1: also grainmat at 1.001 x RATE, the same test on another chaotic trajectory),
+# SLOW (factors below 1, e.g. "0.5 0.25 0.1": also grainmat at those multiples of RATE, the rate
+# dependence; default none),
 # WORK (target/yade-fidelity), RESULTS (benches/yade/results/fidelity.md),
 # PLOT (docs/img/fidelity-yade.png), NICE (10), REUSE (1: keep the runs whose output exists), YADE (yade), GRAINMAT (a grainmat binary to use
 # instead of building target/release/grainmat), PYTHON (a python3 with matplotlib; default: the
@@ -38,13 +42,14 @@ STATE="${STATE:-dense}"
 STRAIN="${STRAIN:-0.1}"
 RATE="${RATE:-1e-5}"
 CONFINING="${CONFINING:-300e3}"
-YADE_SHEAR="${YADE_SHEAR:-fixed}"
+YADE_FREE_SIZES="${YADE_FREE_SIZES:-400}"
 WORK="${WORK:-$root/target/yade-fidelity}"
 RESULTS="${RESULTS:-$here/results/fidelity.md}"
 PLOT="${PLOT:-$root/docs/img/fidelity-yade.png}"
 NICE="${NICE:-10}"
 REUSE="${REUSE:-0}"
 PERTURB="${PERTURB:-1}"
+SLOW="${SLOW:-}"
 YADE="${YADE:-yade}"
 GM="${GRAINMAT:-$root/target/release/grainmat}"
 
@@ -80,18 +85,24 @@ for n in $SIZES; do
         --confining "$CONFINING" --rate "$RATE" --shear "$shear" --out "$dir/grainmat-$shear" --json --quiet |
         tail -n 1 >"$dir/grainmat-$shear.json"
     done
-    if [[ "$PERTURB" == 1 ]]; then
-      # the same test at a strain rate 1.001 x RATE: physically the same, a different chaotic
-      # trajectory; its scatter against the first run is the scale any two codes can agree to
-      runs+=("grainmat,fixed-rate1.001,$n,$seed,$dir/grainmat-fixed-rate1.001/rve.csv")
-      if [[ "$REUSE" != 1 || ! -f "$dir/grainmat-fixed-rate1.001/rve.csv" ]]; then
-        echo "== N=$n seed $seed: grainmat rve --shear fixed --rate 1.001 x $RATE" >&2
-        nice -n "$NICE" "$GM" rve --packing "$dir/packing.json" --test biaxial --strain "$STRAIN" \
-          --confining "$CONFINING" --rate "$("$PYTHON" -c "print(repr(1.001 * $RATE))")" --shear fixed \
-          --out "$dir/grainmat-fixed-rate1.001" --json --quiet | tail -n 1 >"$dir/grainmat-fixed-rate1.001.json"
-      fi
-    fi
-    for shear in $YADE_SHEAR; do
+    # the same test at a strain rate 1.001 x RATE (PERTURB=1): physically the same, a different
+    # chaotic trajectory, whose scatter against the first run is the scale any two codes can agree
+    # to; and at the slower rates SLOW x RATE: the rate dependence (grainmat only)
+    factors=()
+    [[ "$PERTURB" == 1 ]] && factors+=(1.001)
+    for f in $SLOW; do factors+=("$f"); done
+    for f in "${factors[@]}"; do
+      v="fixed-rate$f"
+      runs+=("grainmat,$v,$n,$seed,$dir/grainmat-$v/rve.csv")
+      [[ "$REUSE" == 1 && -f "$dir/grainmat-$v/rve.csv" ]] && continue
+      echo "== N=$n seed $seed: grainmat rve --shear fixed --rate $f x $RATE" >&2
+      nice -n "$NICE" "$GM" rve --packing "$dir/packing.json" --test biaxial --strain "$STRAIN" \
+        --confining "$CONFINING" --rate "$("$PYTHON" -c "print(repr($f * $RATE))")" --shear fixed \
+        --out "$dir/grainmat-$v" --json --quiet | tail -n 1 >"$dir/grainmat-$v.json"
+    done
+    yade_shear=(fixed)
+    [[ " $YADE_FREE_SIZES " == *" $n "* ]] && yade_shear+=(free)
+    for shear in "${yade_shear[@]}"; do
       runs+=("yade,$shear,$n,$seed,$dir/yade-$shear.csv")
       [[ "$REUSE" == 1 && -f "$dir/yade-$shear.csv" ]] && continue
       echo "== N=$n seed $seed: YADE --shear $shear (dt=$dt)" >&2
@@ -109,7 +120,7 @@ machine="$WORK/machine.md"
   git -C "$root" diff --quiet HEAD -- src Cargo.toml Cargo.lock || gmv="$gmv with uncommitted changes in src/"
   [[ -n "${GRAINMAT:-}" ]] && gmv="binary $GRAINMAT"
   echo "- grainmat $gmv; YADE $("$YADE" --version 2>/dev/null | sed -n 's/^Yade version: *//p' | head -n1) (Debian package)"
-  echo "- \`SIZES=\"$SIZES\" SEEDS=\"$SEEDS\" STATE=$STATE STRAIN=$STRAIN RATE=$RATE CONFINING=$CONFINING YADE_SHEAR=\"$YADE_SHEAR\" PERTURB=$PERTURB bash benches/yade/fidelity.sh\`"
+  echo "- \`SIZES=\"$SIZES\" SEEDS=\"$SEEDS\" STATE=$STATE STRAIN=$STRAIN RATE=$RATE CONFINING=$CONFINING YADE_FREE_SIZES=\"$YADE_FREE_SIZES\" PERTURB=$PERTURB SLOW=\"$SLOW\" bash benches/yade/fidelity.sh\`"
 } >"$machine"
 
 "$PYTHON" "$here/fidelity.py" --machine "$machine" --results "$RESULTS" --plot "$PLOT" "${runs[@]}"
