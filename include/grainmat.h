@@ -360,16 +360,18 @@ void gm_umat_reset(void);
 
 // Abaqus UMAT over grainmat points (call it from a `umat_` shim; see `bindings/umat/umat.c`).
 // Arguments exactly as Abaqus `SUBROUTINE UMAT`, each by reference, then the hidden length of
-// CMNAME. Units: those of the host (SI expected by the grainmat laws). Arrays are column-major,
-// NTENS = 4 or 6, engineering shear, order 11, 22, 33, 12, 13, 23. SSE, SPD, SCD, RPL and the
-// temperature derivatives are not written. See the module documentation for the mapping,
-// commit/revert inference and model selection. Errors set PNEWDT < 1 and leave the outputs
-// untouched. Thread-safe: different (NOEL, NPT) may be processed concurrently.
+// CMNAME as a C `int` (what CalculiX passes; the low half of gfortran's `size_t` on the usual
+// little-endian targets). Units: those of the host (SI expected by the grainmat laws). Arrays
+// are column-major, NTENS = 4 or 6, engineering shear, order 11, 22, 33, 12, 13, 23. SSE, SPD,
+// SCD, RPL and the temperature derivatives are not written. See the module documentation for
+// the mapping, PNEWDT, commit/revert inference and model selection. Errors ask for a cut-back
+// through PNEWDT and leave the other outputs untouched. Thread-safe: different (NOEL, NPT) may be
+// processed concurrently.
 //
 // # Safety
 // Pointers as Abaqus passes them: STRESS, DDSDDE, DSTRAN of size NTENS / NTENS² / NTENS,
-// STATEV of NSTATV, PROPS of NPROPS, TIME of 2, CMNAME of `cmname_len` bytes; unused arguments
-// may be NULL.
+// STATEV of NSTATV, PROPS of NPROPS, TIME of 2, CMNAME of `cmname_len` bytes (at most 80 are
+// read); unused arguments may be NULL.
 void gm_umat(double *stress,
              double *statev,
              double *ddsdde,
@@ -407,7 +409,7 @@ void gm_umat(double *stress,
              const int *kspt,
              const int *kstep,
              const int *kinc,
-             size_t cmname_len);
+             int cmname_len);
 
 #ifdef __cplusplus
 }  // extern "C"

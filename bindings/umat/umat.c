@@ -14,7 +14,7 @@ void umat_(double *stress, double *statev, double *ddsdde, double *sse, double *
            const double *props, const int *nprops, const double *coords, const double *drot,
            double *pnewdt, const double *celent, const double *dfgrd0, const double *dfgrd1,
            const int *noel, const int *npt, const int *layer, const int *kspt, const int *kstep,
-           const int *kinc, size_t cmname_len);
+           const int *kinc, int cmname_len);
 
 void umat_(double *stress, double *statev, double *ddsdde, double *sse, double *spd, double *scd,
            double *rpl, double *ddsddt, double *drplde, double *drpldt, const double *stran,
@@ -24,7 +24,7 @@ void umat_(double *stress, double *statev, double *ddsdde, double *sse, double *
            const double *props, const int *nprops, const double *coords, const double *drot,
            double *pnewdt, const double *celent, const double *dfgrd0, const double *dfgrd1,
            const int *noel, const int *npt, const int *layer, const int *kspt, const int *kstep,
-           const int *kinc, size_t cmname_len) {
+           const int *kinc, int cmname_len) {
     gm_umat(stress, statev, ddsdde, sse, spd, scd, rpl, ddsddt, drplde, drpldt, stran, dstran,
             time, dtime, temp, dtemp, predef, dpred, cmname, ndi, nshr, ntens, nstatv, props,
             nprops, coords, drot, pnewdt, celent, dfgrd0, dfgrd1, noel, npt, layer, kspt, kstep,

@@ -1,7 +1,8 @@
 /* Calls umat_ exactly as Abaqus would (Fortran convention: every argument by reference, the
- * hidden CMNAME length last) through bindings/umat/umat.c: two increments with Newton
- * iterations, a cut-back (retry of the same KINC with a smaller DSTRAN), then a further
- * increment; checks STRESS, column-major DDSDDE, STATEV and PNEWDT for the linear-elastic law. */
+ * hidden CMNAME length last, a C int as CalculiX passes it) through bindings/umat/umat.c: two
+ * increments with Newton iterations, a cut-back (retry of the same KINC with a smaller DSTRAN),
+ * then a further increment; checks STRESS, column-major DDSDDE (all NTENS^2 entries), STATEV and
+ * PNEWDT for the linear-elastic law, with Abaqus' PNEWDT (large) and CalculiX's (-1). */
 #include "check.h"
 
 void umat_(double *stress, double *statev, double *ddsdde, double *sse, double *spd, double *scd,
@@ -12,7 +13,7 @@ void umat_(double *stress, double *statev, double *ddsdde, double *sse, double *
            const double *props, const int *nprops, const double *coords, const double *drot,
            double *pnewdt, const double *celent, const double *dfgrd0, const double *dfgrd1,
            const int *noel, const int *npt, const int *layer, const int *kspt, const int *kstep,
-           const int *kinc, size_t cmname_len);
+           const int *kinc, int cmname_len);
 
 static const double E = 3e8, NU = 0.2;
 
@@ -20,6 +21,9 @@ typedef struct {
     int ntens;
     double stress[6], statev[8], ddsdde[36], pnewdt;
 } result;
+
+/* PNEWDT on entry: Abaqus passes a large value, CalculiX -1 (any positive value = retry). */
+static double pnewdt_in = 1e36;
 
 /* One Abaqus call. CMNAME is blank padded to 80 characters, without NUL, as Fortran passes it. */
 static void call(int ntens, int noel, int npt, int kstep, int kinc, double t_step, double t_total,
@@ -33,11 +37,11 @@ static void call(int ntens, int noel, int npt, int kstep, int kinc, double t_ste
     double props[2] = {E, NU}, coords[3] = {0}, drot[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1}, celent = 1;
     double dfgrd0[9] = {0}, dfgrd1[9] = {0};
     out->ntens = ntens;
-    out->pnewdt = 1e36;
+    out->pnewdt = pnewdt_in;
     umat_(out->stress, out->statev, out->ddsdde, &sse, &spd, &scd, &rpl, ddsddt, drplde, &drpldt,
           stran, dstran, time, &dt, &temp, &dtemp, &predef, &dpred, cmname, &ndi, &nshr, &ntens,
           &nstatv, props, &nprops, coords, drot, &out->pnewdt, &celent, dfgrd0, dfgrd1, &noel, &npt,
-          &layer, &kspt, &kstep, &kinc, sizeof cmname);
+          &layer, &kspt, &kstep, &kinc, (int)sizeof cmname);
 }
 
 /* Expected plane-strain stress for a total strain (11, 22, 12 engineering). */
@@ -53,7 +57,7 @@ static void check_stress(const result *r, const double total[3]) {
     double s[4];
     expect(total, s);
     for (int i = 0; i < 4; i++) CHECK(close_rel(r->stress[i], s[i], 1e-12));
-    CHECK(r->pnewdt == 1e36);
+    CHECK(r->pnewdt == pnewdt_in); /* no cut-back asked */
     /* STATEV(1) = p (compression positive), STATEV(2) = q. */
     CHECK(close_rel(r->statev[0], -0.5 * (s[0] + s[1]), 1e-12));
 }
@@ -67,7 +71,17 @@ static void check_ddsdde(const result *r) {
     CHECK(close_rel(DD(1, 2), c * NU, 1e-12));
     CHECK(close_rel(DD(2, 1), c * NU, 1e-12));
     CHECK(close_rel(DD(4, 4), G, 1e-12));
-    CHECK(DD(1, 4) == 0 && DD(4, 1) == 0 && DD(3, 1) == 0);
+    CHECK(DD(1, 4) == 0 && DD(4, 1) == 0 && DD(2, 4) == 0 && DD(3, 4) == 0);
+    /* out of plane: the isotropic 3-D matrix of the elastic law (lambda, lambda + 2G, G) */
+    CHECK(close_rel(DD(3, 1), c * NU, 1e-12) && close_rel(DD(1, 3), c * NU, 1e-12));
+    CHECK(close_rel(DD(3, 2), c * NU, 1e-12) && close_rel(DD(2, 3), c * NU, 1e-12));
+    CHECK(close_rel(DD(3, 3), c * (1 - NU), 1e-12));
+    if (n == 6) {
+        CHECK(close_rel(DD(5, 5), G, 1e-12) && close_rel(DD(6, 6), G, 1e-12));
+        for (int i = 1; i <= 6; i++)
+            for (int j = 5; j <= 6; j++)
+                if (i != j) CHECK(DD(i, j) == 0 && DD(j, i) == 0);
+    }
 #undef DD
 }
 
@@ -129,6 +143,24 @@ int main(void) {
     double d0[4] = {0, 0, 0, 0};
     call(4, 1, 1, 1, 4, 0.15, 0.15, 0.025, d0, &r);
     check_stress(&r, t3);
+
+    /* CalculiX: PNEWDT arrives as -1; no request leaves it at -1, an error sets a positive
+     * ratio below 1 (CalculiX retries with dt*PNEWDT), a later point keeps the smaller one. */
+    pnewdt_in = -1;
+    call(4, 1, 1, 1, 5, 0.175, 0.175, 0.025, d0, &r);
+    check_stress(&r, t3);
+    CHECK(r.pnewdt == -1);
+    memcpy(&bad, &r, sizeof r);
+    call(4, 1, 1, 1, 5, 0.175, 0.175, 0.025, dz, &bad);
+    CHECK(bad.pnewdt > 0 && bad.pnewdt < 1.0);
+    CHECK(memcmp(bad.stress, r.stress, sizeof r.stress) == 0);
+    /* NTENS = 6 with round-off-size out-of-plane strain (as an expanded element passes it) */
+    result r6b;
+    double d6b[6] = {1e-4, 2e-4, 1e-20, 3e-4, -1e-21, 1e-21};
+    call(6, 3, 1, 1, 1, 0.0, 0.0, 0.1, d6b, &r6b);
+    check_stress(&r6b, t6);
+    CHECK(r6b.pnewdt == -1);
+    pnewdt_in = 1e36;
     gm_umat_reset();
     puts("umat: all checks passed");
     return 0;
