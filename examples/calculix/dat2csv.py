@@ -6,8 +6,8 @@
 Reads OUTDIR/problem.json (written by deck.py), biaxial.dat (*NODE PRINT totals of RF on TOP
 and BOTTOM, U on NALL, *EL PRINT S, E), biaxial.sta (iterations and attempts per increment) and
 biaxial.cvg (residual per iteration). Writes OUTDIR/curve.csv with the header of
-examples/biaxial/output.rs (one row per converged increment, from 1: ccx prints nothing at the
-initial state), the columns that do not apply to ccx (DEM steps, wall times, windowed CoV,
+examples/biaxial/output.rs (row 0: the confinement step at zero displacement, the initial
+state; then one row per converged increment of the loading step), the columns that do not apply to ccx (DEM steps, wall times, windowed CoV,
 ellipticity) as NaN, and OUTDIR/displacements.csv (increment, node, ux, uy; ccx's 7 digits).
 
 Definitions as the Rust host's (docs/biaxial-host.md): platen_force = -RF_y(TOP) (compression
@@ -33,15 +33,18 @@ BLOCK = re.compile(r"^\s*(.*?)\s+for set (\S+) and time\s+(\S+)\s*$")
 
 
 def parse_dat(path):
-    """{time: {(kind, set): [rows of floats]}} in file order."""
-    res = {}
+    """[{(kind, set): [rows of floats]}] per printed increment, in file order (a new increment
+    starts with the TOP totals, the first request of deck.py)."""
+    res = []
     cur = None
     for line in pathlib.Path(path).read_text().splitlines():
         m = BLOCK.match(line)
         if m:
-            title, nset, t = m.group(1), m.group(2), float(m.group(3))
+            title, nset = m.group(1), m.group(2)
             kind = title.split()[0] if not title.startswith("total force") else "total"
-            cur = res.setdefault(t, {}).setdefault((kind, nset), [])
+            if (kind, nset) == ("total", "TOP"):
+                res.append({})
+            cur = res[-1].setdefault((kind, nset), [])
             continue
         s = line.split()
         if cur is not None and s:
@@ -53,23 +56,23 @@ def parse_dat(path):
 
 
 def parse_sta(path):
-    """[(inc, attempt, iterations)] of the converged increments."""
+    """[(step, inc, attempt, iterations)] of the converged increments."""
     rows = []
     for line in pathlib.Path(path).read_text().splitlines():
         s = line.split()
         # an attempt marked U (e.g. "1U") did not converge: ccx cut the increment back
         if len(s) >= 7 and s[0].isdigit() and s[2].isdigit():
-            rows.append((int(s[1]), int(s[2]), int(s[3])))
+            rows.append((int(s[0]), int(s[1]), int(s[2]), int(s[3])))
     return rows
 
 
 def parse_cvg(path):
-    """{(inc, attempt): [residual force (fraction) per iteration]}."""
+    """{(step, inc, attempt): [residual force (fraction) per iteration]}."""
     out = {}
     for line in pathlib.Path(path).read_text().splitlines():
         s = line.split()
         if len(s) >= 9 and s[0].isdigit():
-            out.setdefault((int(s[1]), int(s[2])), []).append(float(s[5]) / 100.0)
+            out.setdefault((int(s[0]), int(s[1]), int(s[2])), []).append(float(s[5]) / 100.0)
     return out
 
 
@@ -87,13 +90,12 @@ def main(out):
     dat = parse_dat(d / "biaxial.dat")
     sta = parse_sta(d / "biaxial.sta")
     cvg = parse_cvg(d / "biaxial.cvg")
-    times = sorted(dat)
-    if len(sta) != len(times):
-        sys.exit(f"dat2csv: {len(times)} printed increments but {len(sta)} converged in biaxial.sta")
+    if len(sta) != len(dat):
+        sys.exit(f"dat2csv: {len(dat)} printed increments but {len(sta)} converged in biaxial.sta")
     rows, disp = [], []
     prev_strain = None
-    for k, (t, (inc, att, its)) in enumerate(zip(times, sta), start=1):
-        b = dat[t]
+    # step 1 (confinement, zero displacement) is row 0, the increments of step 2 rows 1, 2, ...
+    for k, (b, (step, inc, att, its)) in enumerate(zip(dat, sta)):
         ftop = -b[("total", "TOP")][0][1]
         fbot = b[("total", "BOTTOM")][0][1]
         u = {int(r[0]): (r[1], r[2]) for r in b[("displacements", "NALL")]}
@@ -117,7 +119,7 @@ def main(out):
             if m > 0:
                 cov = math.sqrt(sum((x - m) ** 2 for x in deq) / len(deq)) / m
         prev_strain = strain
-        hist = cvg.get((inc, att), [])
+        hist = cvg.get((step, inc, att), [])
         rows.append([k, -u[top_node][1] / h, 0.5 * (sa - p0), 0.5 * (sa + p0), ev, ftop, fbot,
                      mean_ax, mean_lat, its, att - 1, float("nan"),
                      hist[-1] if hist else float("nan"), cov, float("nan"), float("nan"),

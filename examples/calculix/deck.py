@@ -35,6 +35,12 @@ def num(v):
     return r if len(r) <= 20 else f"{float(v):.13g}"
 
 
+def prints(out):
+    """The output requests dat2csv.py reads (biaxial.dat, every increment)."""
+    out += ["*NODE PRINT, NSET=TOP, TOTALS=ONLY", "RF", "*NODE PRINT, NSET=BOTTOM, TOTALS=ONLY",
+            "RF", "*NODE PRINT, NSET=NALL", "U", "*EL PRINT, ELSET=EALL", "S, E, SDV"]
+
+
 def load_preset(name):
     p = pathlib.Path(name)
     if not p.suffix:
@@ -133,7 +139,22 @@ def main(argv=None):
     out.append("*BOUNDARY")
     out.append("BOTTOM, 2, 2, 0.0")
     out.append("FIXX, 1, 1, 0.0")
-    out.append("*STEP, INC=100000")
+    # Step 1 holds the confinement at zero displacement: the material's initial stress balances
+    # it, so ccx converges at once and prints the initial state (row 0 of curve.csv). Loading the
+    # sample in the first step instead would make ccx's linearized first iteration (static step,
+    # prescribed displacements changing) predict the confinement as a fresh load, a lateral
+    # strain of about -p0/E, which a DEM RVE with a small soft_increment refuses (PNEWDT).
+    out.append("*STEP")
+    out.append("*STATIC")
+    out.append("1.0, 1.0")
+    out.append("*BOUNDARY")
+    out.append("TOP, 2, 2, 0.0")
+    out.append("*DLOAD, AMPLITUDE=HELD")
+    out.append(f"LEFT, P4, {num(p0)}")
+    out.append(f"RIGHT, P2, {num(p0)}")
+    prints(out)
+    out.append("*END STEP")
+    out.append("*STEP, INC=100000")  # step 2: the axial loading
     out.append("*STATIC")
     out.append(f"{num(inc / eps)}, 1.0, {num(inc_min / eps)}, {num(inc_max / eps)}")
     # Convergence: residual below 1e-9 of the average force for the closed-form laws (tighter
@@ -153,17 +174,7 @@ def main(argv=None):
         out.append("50, 50, 9, 60, 60, 4, , 5")
     out.append("*BOUNDARY")
     out.append(f"TOP, 2, 2, {num(-eps * h)}")
-    out.append("*DLOAD, AMPLITUDE=HELD")
-    out.append(f"LEFT, P4, {num(p0)}")
-    out.append(f"RIGHT, P2, {num(p0)}")
-    out.append("*NODE PRINT, NSET=TOP, TOTALS=ONLY")
-    out.append("RF")
-    out.append("*NODE PRINT, NSET=BOTTOM, TOTALS=ONLY")
-    out.append("RF")
-    out.append("*NODE PRINT, NSET=NALL")
-    out.append("U")
-    out.append("*EL PRINT, ELSET=EALL")
-    out.append("S, E, SDV")
+    prints(out)
     out.append("*END STEP")
 
     d = pathlib.Path(a.out)

@@ -18,10 +18,10 @@
 //!   every law, and without influence on a plane-strain solution (those strains are constrained).
 //! - STATEV(1..min(NSTATV, count)) ← the point state in `gm_state_names` order (p, q, eps_v, ...).
 //! - PNEWDT: when the law asks for a smaller step (`step_ratio < 1`) or on any error (ratio 0.25,
-//!   outputs untouched, message on stderr and in `gm_last_error`), PNEWDT ← the ratio if PNEWDT
-//!   ≤ 0 on entry (CalculiX passes −1: any positive value asks for a retry), else
-//!   min(PNEWDT, ratio) (Abaqus passes a large value; another point may have lowered it). Left
-//!   untouched otherwise.
+//!   outputs untouched, message on stderr and in `gm_last_error`), with `r = clamp(0.9·ratio,
+//!   0.01, 0.9)`: PNEWDT ← r if PNEWDT ≤ 0 on entry (CalculiX passes −1: any positive value asks
+//!   for a retry with DTIME·PNEWDT), else min(PNEWDT, r) (Abaqus passes a large value; another
+//!   point may have lowered it). Left untouched otherwise.
 //! - Points are keyed by (CMNAME, NOEL, NPT). A call whose (KSTEP, KINC) differs from the pending
 //!   trial's and whose TIME(2) is later commits that trial first (the previous increment converged);
 //!   any other call (a Newton iteration, or a retry of the same increment after a cut-back)
@@ -179,13 +179,18 @@ pub extern "C" fn gm_umat_reset() {
     });
 }
 
-/// The PNEWDT request of a point: `ratio` if nothing positive was asked before (CalculiX
-/// passes −1), else the smaller of both (Abaqus passes a large value).
+/// The PNEWDT request of a point for a law's `step_ratio` (or 0.25 on an error): 0.9 × the
+/// ratio, clamped to [0.01, 0.9], so that the retried increment lands inside the law's limit
+/// (an implicit host's iterates scatter around the increment: a retry at exactly the ratio
+/// meets the limit again and again, with requests like 0.99999). Combined with what arrives:
+/// the request if nothing positive was asked before (CalculiX passes −1), else the smaller of
+/// both (Abaqus passes a large value; another point may have lowered it already).
 fn request_cutback(pnewdt: f64, ratio: f64) -> f64 {
+    let want = (0.9 * ratio).clamp(0.01, 0.9);
     if pnewdt > 0.0 {
-        pnewdt.min(ratio)
+        pnewdt.min(want)
     } else {
-        ratio
+        want
     }
 }
 
@@ -246,8 +251,8 @@ pub unsafe extern "C" fn gm_umat(
     cmname_len: c_int,
 ) {
     let _unused = (
-        sse, spd, scd, rpl, ddsddt, drplde, drpldt, temp, dtemp, predef, dpred, ndi, nshr,
-        coords, drot, celent, dfgrd0, dfgrd1, layer, kspt,
+        sse, spd, scd, rpl, ddsddt, drplde, drpldt, temp, dtemp, predef, dpred, ndi, nshr, coords,
+        drot, celent, dfgrd0, dfgrd1, layer, kspt,
     );
     let pnewdt_in = if pnewdt.is_null() {
         f64::NAN
