@@ -326,8 +326,12 @@ pub unsafe extern "C" fn gm_umat(
             .filter(|&&i| i < nt)
             .map(|&i| d[i].abs())
             .fold(0.0, f64::max);
-        // NaN fails the comparison too.
-        if !(out_of_plane <= 1e-9 * scale + 1e-14) {
+        if d.iter().any(|v| !v.is_finite()) {
+            return Err(GmError::input(format!(
+                "UMAT: DSTRAN must be finite, got {d:?}"
+            )));
+        }
+        if out_of_plane > 1e-9 * scale + 1e-14 {
             return Err(GmError::input(format!(
                 "UMAT: grainmat laws are plane strain; DSTRAN(3/5/6) must be 0, got {d:?}"
             )));
