@@ -19,7 +19,7 @@ STAMP="calculix-ccx ${VERSION} debian-source +CALCULIX_EXTERNAL_BEHAVIOURS_SUPPO
 cache="${GRAINMAT_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/grainmat}/ccx-${VERSION}"
 ccx="$cache/bin/ccx"
 runtime_pkgs=(libspooles2.2 libarpack2 liblapack3 libblas3 libgfortran5 libgomp1)
-build_pkgs=(gfortran libarpack2-dev libspooles-dev liblapack-dev dpkg-dev make)
+build_pkgs=(gfortran libarpack2-dev libspooles-dev liblapack-dev dpkg-dev make bzip2 xz-utils binutils)
 
 # Other set-up scripts may run apt at the same time: wait for its locks.
 apt_get() {

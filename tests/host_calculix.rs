@@ -61,7 +61,10 @@ fn ccx_ready(test: &str) -> bool {
     if std::env::var_os("CI").is_some() {
         panic!("{msg} -- CI is set, so this is a failure");
     }
-    eprintln!("\n!!!!!!!! {msg} !!!!!!!!\n");
+    // Written to the process's stderr handle, not through eprintln!: the test harness captures
+    // the latter for passing tests, and this message must be seen.
+    use std::io::Write as _;
+    let _ = writeln!(std::io::stderr(), "\n!!!!!!!! {msg} !!!!!!!!\n");
     false
 }
 
