@@ -88,7 +88,11 @@ pub fn run_host(host: &Path, scene: &Path, out: &Path) -> Result<HostRun, String
     let text = std::fs::read_to_string(out.join("summary.json")).map_err(|e| e.to_string())?;
     let s: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
     let curve = read_curve(&out.join("curve.csv"))?;
-    Ok(host_metrics(&s, &curve))
+    let run = host_metrics(&s, &curve);
+    if run.status != "completed" {
+        return Err(format!("host run {}: status {}", out.display(), run.status));
+    }
+    Ok(run)
 }
 
 /// `(axial_strain, q_Pa, eps_v)` rows of a `curve.csv`.

@@ -140,7 +140,7 @@ fn element_sweeps(full: bool) -> Vec<Sweep> {
     } else {
         vec![0.5, 0.3, 0.15]
     };
-    let dampings = vec![0.05, 0.1, 0.2, 0.4];
+    let dampings = [0.05, 0.1, 0.2, 0.4];
     knob(
         "discs",
         sizes
@@ -215,29 +215,29 @@ fn element_sweeps(full: bool) -> Vec<Sweep> {
     };
     let mut presets = vec![
         (
-            "quick(150,1e-5)".to_string(),
+            "quick:150@1e-5".to_string(),
             RveSetting {
                 discs: 150,
                 ..RveSetting::default()
             },
         ),
-        ("fast(400,1e-5)".to_string(), RveSetting::default()),
+        ("fast:400@1e-5".to_string(), RveSetting::default()),
         (
-            "fast@1e-4(400,1e-4)".to_string(),
+            "fast:400@1e-4".to_string(),
             RveSetting {
                 rate: 1e-4,
                 ..RveSetting::default()
             },
         ),
         (
-            "paper(2000,1e-5)".to_string(),
+            "paper:2000@1e-5".to_string(),
             RveSetting {
                 discs: 2000,
                 ..RveSetting::default()
             },
         ),
         (
-            "paper@3e-5(2000,3e-5)".to_string(),
+            "paper:2000@3e-5".to_string(),
             RveSetting {
                 discs: 2000,
                 rate: 3e-5,
@@ -578,8 +578,7 @@ impl Runner {
                                 t["material"]["law"]["rve"]["particles"]["count"].as_integer()
                             })
                             .unwrap_or(0) as usize;
-                        let mut metrics = h.metrics;
-                        metrics.insert("completed".into(), (h.status == "completed") as u8 as f64);
+                        let metrics = h.metrics;
                         Outcome {
                             metrics,
                             discs,
@@ -793,7 +792,7 @@ fn main() {
                     "{},{},{},{},{},{},{},{},{},{},{},{:.3},{:.2},{}",
                     s.level,
                     s.knob,
-                    label,
+                    label.replace(',', ";"),
                     si + 1,
                     vi == s.reference,
                     o.discs,
@@ -837,7 +836,7 @@ fn main() {
             let (mut error, mut floor, mut resolved) = (f64::NAN, 0.0f64, false);
             for h in &s.headline {
                 if let Some(st) = stats.get(*h) {
-                    if !(st.reported() <= error) {
+                    if error.is_nan() || st.reported() > error {
                         error = st.reported();
                     }
                     floor = floor.max(st.rel_floor);
@@ -919,7 +918,7 @@ fn main() {
             "{},{},{},{},{},{},{:.4e},{:.4e},{},{},{:.3},{:.2},{:.4e},{:.4e},{},{},{}",
             a.level,
             a.knob,
-            a.value,
+            a.value.replace(',', ";"),
             a.is_reference,
             a.seeds,
             a.failed,

@@ -138,7 +138,7 @@ pub fn element_metrics(rows: &[Record], s: &ElementSummary) -> BTreeMap<String, 
         let a = window(&er, e, 0.001, |r| r.eps_v);
         let b = window(&er, e + 0.01, 0.001, |r| r.eps_v);
         let d = -(b - a) / 0.01;
-        if d.is_finite() && !(d <= dil) {
+        if d.is_finite() && (dil.is_nan() || d > dil) {
             dil = d;
         }
         e += 0.0025;
