@@ -1,0 +1,418 @@
+//! Cross-host consistency: the FreeFEM host (examples/freefem/biaxial.edp through the plugin
+//! bindings/freefem/grainmat.cpp) against the exact homogeneous solution and the Rust Q1 host
+//! (examples/biaxial, run in-process through the same dlopen layer), from the SAME scene files;
+//! and bad input through the FreeFEM plugin. Runs the real FreeFEM: without its set-up
+//! (`bash scripts/setup.sh`) each test prints a loud SKIPPED message and returns, unless the
+//! environment variable CI is set, in which case it fails.
+#![allow(
+    dead_code,
+    clippy::needless_range_loop,
+    clippy::neg_cmp_op_on_partial_ord
+)]
+
+include!("support/host_harness.rs");
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::process::Command;
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Whether FreeFEM and the plugin are set up; prints the loud skip (or panics under CI).
+fn freefem_ready(test: &str) -> bool {
+    let plugin = repo().join("target/freefem/grainmat.so");
+    let on_path = std::env::var_os("PATH")
+        .map(|p| std::env::split_paths(&p).any(|d| d.join("FreeFem++").is_file()))
+        .unwrap_or(false);
+    let why = if !on_path {
+        Some("FreeFem++ is not on PATH".to_string())
+    } else if !plugin.is_file() {
+        Some(format!("{} is missing", plugin.display()))
+    } else {
+        None
+    };
+    match why {
+        None => true,
+        Some(w) => {
+            let msg =
+                format!("{test}: SKIPPED (FreeFEM not set up: {w}; run bash scripts/setup.sh)");
+            if std::env::var_os("CI").is_some() {
+                panic!("{msg} -- CI is set, so this is a failure");
+            }
+            eprintln!("\n!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!");
+            eprintln!("!!! {msg}");
+            eprintln!("!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!\n");
+            false
+        }
+    }
+}
+
+/// The folder of the libgrainmat.so this test uses (FreeFEM's plugin is pointed at it).
+fn lib_dir() -> PathBuf {
+    lib_path().parent().unwrap().to_path_buf()
+}
+
+/// Run examples/freefem/run.sh on a scene file; panics with the log on failure.
+fn run_freefem(scene: &Path, out: &Path) {
+    let o = Command::new("bash")
+        .arg(repo().join("examples/freefem/run.sh"))
+        .arg(scene)
+        .arg("--out")
+        .arg(out)
+        .env("GRAINMAT_LIB_DIR", lib_dir())
+        .output()
+        .expect("bash");
+    assert!(
+        o.status.success(),
+        "FreeFEM host failed on {}:\n{}\n{}",
+        scene.display(),
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Run a FreeFEM script in a folder (examples/freefem/run-edp.sh): exit status and stdout+stderr.
+fn run_edp(script: &Path, dir: &Path) -> (std::process::ExitStatus, String) {
+    let o = Command::new("bash")
+        .arg(repo().join("examples/freefem/run-edp.sh"))
+        .arg(script)
+        .arg(dir)
+        .env("GRAINMAT_LIB_DIR", lib_dir())
+        .output()
+        .expect("bash");
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (o.status, text)
+}
+
+/// A CSV file as rows of column name -> text.
+fn read_csv(path: &Path) -> Vec<HashMap<String, String>> {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut lines = text.lines();
+    let header: Vec<String> = lines
+        .next()
+        .unwrap()
+        .split(',')
+        .map(str::to_string)
+        .collect();
+    lines
+        .map(|l| {
+            header
+                .iter()
+                .cloned()
+                .zip(l.split(',').map(str::to_string))
+                .collect()
+        })
+        .collect()
+}
+
+fn num(row: &HashMap<String, String>, key: &str) -> f64 {
+    row[key]
+        .parse()
+        .unwrap_or_else(|_| panic!("column {key}: '{}'", row[key]))
+}
+
+/// Write a scene text into the test's folder (the one file both hosts read).
+fn scene_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn rust_host(text: &str, name: &str) -> run::RunResult {
+    run::run(text, &opts(name)).expect("Rust host run")
+}
+
+#[test]
+fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
+    if !freefem_ready("elastic_homogeneous_matches_exact_solution_and_rust_host") {
+        return;
+    }
+    let dir = tmp_dir("ff-elastic");
+    let text = preset("elastic");
+    let scene_path = scene_file(&dir, "elastic.toml", &text);
+    let ff = dir.join("freefem");
+    run_freefem(&scene_path, &ff);
+    let rs = rust_host(&text, "ff-elastic-rust");
+
+    // The exact homogeneous plane-strain solution (smooth platens, bottom-centre node fixed).
+    let (e, nu, p0, w, h, ea) = (1.0e8, 0.3, 3.0e5, 0.1, 0.2, 0.01);
+    let exx = nu / (1.0 - nu) * ea;
+    let syy = -p0 - e * ea / (1.0 - nu * nu);
+    let umax = ea * h;
+
+    let disp = read_csv(&ff.join("displacement.csv"));
+    assert_eq!(disp.len(), 7 * 11, "vertices of the 6x10 grid");
+    let mut worst_exact: f64 = 0.0;
+    let mut worst_rust: f64 = 0.0;
+    for (v, row) in disp.iter().enumerate() {
+        let (x, y) = (num(row, "x"), num(row, "y"));
+        let (ux, uy) = (num(row, "ux"), num(row, "uy"));
+        worst_exact = worst_exact
+            .max((ux - exx * (x - 0.5 * w)).abs() / umax)
+            .max((uy + ea * y).abs() / umax);
+        // same vertex numbering as the Rust host's nodes (row by row)
+        worst_rust = worst_rust
+            .max((ux - rs.state.u[2 * v]).abs() / umax)
+            .max((uy - rs.state.u[2 * v + 1]).abs() / umax);
+    }
+    eprintln!("elastic displacements: vs exact {worst_exact:.2e}, vs Rust host {worst_rust:.2e} (relative to max |u|)");
+    assert!(worst_exact <= 1e-10, "FreeFEM vs exact: {worst_exact:e}");
+    assert!(worst_rust <= 1e-10, "FreeFEM vs Rust host: {worst_rust:e}");
+
+    let pts = read_csv(&ff.join("final_state.csv"));
+    assert_eq!(pts.len(), 2 * 60, "two points (triangles) per cell");
+    let (mut s_exact, mut s_rust): (f64, f64) = (0.0, 0.0);
+    for (k, row) in pts.iter().enumerate() {
+        let s = [num(row, "sxx"), num(row, "syy"), num(row, "sxy")];
+        let ex = [-p0, syy, 0.0];
+        let cell = k / 2;
+        for i in 0..3 {
+            s_exact = s_exact.max((s[i] - ex[i]).abs() / syy.abs());
+            for g in 0..4 {
+                s_rust = s_rust.max((s[i] - rs.state.stress[4 * cell + g][i]).abs() / syy.abs());
+            }
+        }
+    }
+    eprintln!("elastic point stresses: vs exact {s_exact:.2e}, vs Rust host {s_rust:.2e} (relative to |σyy|)");
+    assert!(s_exact <= 1e-10, "stress vs exact: {s_exact:e}");
+    assert!(s_rust <= 1e-10, "stress vs Rust host: {s_rust:e}");
+
+    // The load curve, increment by increment.
+    let curve = read_csv(&ff.join("curve.csv"));
+    assert_eq!(curve.len(), rs.rows.len());
+    for (a, b) in curve.iter().zip(&rs.rows) {
+        assert_eq!(num(a, "increment") as usize, b.increment);
+        let f = num(a, "platen_force_N_per_m");
+        assert!((f - b.platen_force).abs() <= 1e-10 * b.platen_force.abs());
+        assert!((num(a, "axial_strain") - b.axial_strain).abs() <= 1e-12);
+    }
+    let last = curve.last().unwrap();
+    let f_exact = -syy * w;
+    assert!((num(last, "platen_force_N_per_m") - f_exact).abs() <= 1e-10 * f_exact);
+    // the outputs of the issue are there
+    for f in [
+        "summary.json",
+        "biaxial.pvd",
+        "biaxial_5.vtu",
+        "load_curve.png",
+    ] {
+        assert!(ff.join(f).is_file(), "missing {f}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["status"], "completed");
+    assert_eq!(s["increments"], 5);
+    done(&["ff-elastic", "ff-elastic-rust"]);
+}
+
+#[test]
+fn drucker_prager_homogeneous_load_curve_matches_rust_host() {
+    if !freefem_ready("drucker_prager_homogeneous_load_curve_matches_rust_host") {
+        return;
+    }
+    let dir = tmp_dir("ff-dp");
+    // the drucker-prager preset with smooth platens: a homogeneous plastic response
+    let text = set(&preset("drucker-prager"), "platens", "\"smooth\"");
+    let scene_path = scene_file(&dir, "drucker-prager-smooth.toml", &text);
+    let ff = dir.join("freefem");
+    run_freefem(&scene_path, &ff);
+    let rs = rust_host(&text, "ff-dp-rust");
+    let curve = read_csv(&ff.join("curve.csv"));
+    assert_eq!(curve.len(), rs.rows.len(), "same increments");
+    let mut worst: f64 = 0.0;
+    for (a, b) in curve.iter().zip(&rs.rows) {
+        assert_eq!(num(a, "increment") as usize, b.increment);
+        assert!((num(a, "axial_strain") - b.axial_strain).abs() <= 1e-12);
+        assert_eq!(
+            num(a, "iterations") as usize,
+            b.iterations,
+            "Newton iterations"
+        );
+        let f = num(a, "platen_force_N_per_m");
+        let q = num(a, "deviatoric_stress_Pa");
+        let ev = num(a, "volumetric_strain");
+        let rf = (f - b.platen_force).abs() / b.platen_force.abs();
+        // q and εv relative to their scale over the run (q = 0 in row 0)
+        let rq = (q - b.deviatoric_stress).abs() / rs.rows.last().unwrap().deviatoric_stress;
+        let rv = (ev - b.volumetric_strain).abs()
+            / rs.rows
+                .iter()
+                .map(|r| r.volumetric_strain.abs())
+                .fold(0.0, f64::max);
+        worst = worst.max(rf).max(rq).max(rv);
+    }
+    eprintln!("drucker_prager smooth platens: largest relative difference of force, q, εv over {} rows: {worst:.2e}", curve.len());
+    assert!(worst <= 1e-8, "load curves differ by {worst:e}");
+    // the run is plastic (else this would only repeat the elastic test): the final platen force
+    // is well below the elastic one, and Newton needed more than one iteration
+    let elastic_force = (3.0e5 + 1.0e8 * 0.02 / (1.0 - 0.09)) * 0.1;
+    assert!(rs.rows.last().unwrap().platen_force < 0.8 * elastic_force);
+    assert!(rs.rows.iter().any(|r| r.iterations >= 3));
+    done(&["ff-dp", "ff-dp-rust"]);
+}
+
+#[test]
+fn dem_quick_identical_rves_agree_within_the_noise_until_localization() {
+    if !freefem_ready("dem_quick_identical_rves_agree_within_the_noise_until_localization") {
+        return;
+    }
+    let dir = tmp_dir("ff-quick");
+    let text = preset("quick");
+    let scene_path = scene_file(&dir, "quick.toml", &text);
+    let ff = dir.join("freefem");
+    run_freefem(&scene_path, &ff);
+    let rs = rust_host(&text, "ff-quick-rust");
+    let curve = read_csv(&ff.join("curve.csv"));
+    // Both hosts start from the same packing (identical RVEs at every point).
+    let f0 = num(&curve[0], "platen_force_N_per_m");
+    assert!((f0 - rs.rows[0].platen_force).abs() <= 1e-12 * f0);
+    // The first increment: homogeneous strain paths equal to round-off in both hosts, so the
+    // same DEM trajectory (the step count ignores last-bit changes of the increment).
+    let f1 = num(&curve[1], "platen_force_N_per_m");
+    let d1 = (f1 - rs.rows[1].platen_force).abs() / rs.rows[1].platen_force;
+    eprintln!("quick: increment 1 platen force relative difference {d1:.2e}");
+    assert!(d1 <= 1e-9, "first increment differs by {d1:e}");
+    // Afterwards each host's field carries its own DEM noise (the CoV of Δεq over the points,
+    // zero for an exactly homogeneous response); while both hosts are homogeneous to within
+    // cov_deq < 1e-3 the platen forces must agree within the accepted relative residual of the
+    // two solutions (the solver's own uncertainty at the DEM noise floor).
+    eprintln!("inc  axial      dF/F       max_residual  cov_deq(ff)  cov_deq(rust)");
+    let mut homogeneous = 0;
+    let mut localized_at = None;
+    for (a, b) in curve.iter().zip(&rs.rows).skip(1) {
+        let ea = num(a, "axial_strain");
+        assert!(
+            (ea - b.axial_strain).abs() <= 1e-12,
+            "same load steps (no cut-backs)"
+        );
+        let rel = (num(a, "platen_force_N_per_m") - b.platen_force).abs() / b.platen_force;
+        let res = num(a, "residual").max(b.residual);
+        let (ca, cb) = (num(a, "cov_deq"), b.cov_deq);
+        eprintln!(
+            "{:3}  {ea:.4}  {rel:.3e}  {res:.3e}     {ca:.2e}     {cb:.2e}",
+            b.increment
+        );
+        if localized_at.is_none() && ca.max(cb) >= 1e-3 {
+            localized_at = Some(ea);
+        }
+        if localized_at.is_none() {
+            homogeneous += 1;
+            assert!(
+                rel <= res,
+                "increment {}: forces differ by {rel:e}, more than the residual {res:e}",
+                b.increment
+            );
+        } else {
+            // after the homogeneous phase the curves still stay close (same material, same
+            // sample), but each host's own noise picks its inhomogeneous path
+            assert!(rel <= 0.05, "increment {}: {rel:e}", b.increment);
+        }
+    }
+    eprintln!("quick: homogeneous for {homogeneous} increments; departs from {localized_at:?}");
+    assert!(
+        homogeneous >= 4,
+        "the homogeneous phase must cover several increments"
+    );
+    done(&["ff-quick", "ff-quick-rust"]);
+}
+
+#[test]
+fn bad_input_is_a_freefem_error_with_grainmat_message() {
+    if !freefem_ready("bad_input_is_a_freefem_error_with_grainmat_message") {
+        return;
+    }
+    let dir = tmp_dir("ff-bad");
+    std::fs::create_dir_all(&dir).unwrap();
+    let (status, out) = run_edp(&repo().join("examples/freefem/bad_input.edp"), &dir);
+    assert!(
+        status.success(),
+        "bad_input.edp must survive every error:\n{out}"
+    );
+    let line = |prefix: &str| -> String {
+        out.lines()
+            .find(|l| l.starts_with(prefix))
+            .unwrap_or_else(|| panic!("no line '{prefix}' in:\n{out}"))
+            .to_string()
+    };
+    // the text from a CASE line up to the next STATE/CASE line (messages may span lines)
+    let block = |prefix: &str| -> String {
+        let start = out
+            .find(prefix)
+            .unwrap_or_else(|| panic!("no '{prefix}' in:\n{out}"));
+        let rest = &out[start..];
+        let end = rest[1..]
+            .find("\nSTATE ")
+            .into_iter()
+            .chain(rest[1..].find("\nCASE "))
+            .min()
+            .unwrap_or(rest.len() - 1);
+        rest[..end + 1].to_string()
+    };
+    let key = block("CASE bad_scene_key");
+    assert!(key.contains("caught=1 status=2"), "{key}");
+    assert!(
+        key.contains("frction"),
+        "grainmat's message names the key: {key}"
+    );
+    let nan = line("CASE nan_strain");
+    assert!(nan.contains("caught=1 status=3"), "{nan}");
+    assert!(
+        nan.contains("point 2") && nan.contains("non-finite"),
+        "{nan}"
+    );
+    let huge = line("CASE huge_increment");
+    assert!(huge.contains("caught=1 status=3"), "{huge}");
+    assert!(
+        huge.contains("point 1") && huge.contains("exceeds the allowed magnitude"),
+        "{huge}"
+    );
+    assert!(line("CASE intact_load").ends_with("diff=0"));
+    let flipped = line("CASE corrupt_flipped.bin");
+    assert!(flipped.contains("caught=1 status=7"), "{flipped}");
+    assert!(flipped.contains("checksum"), "{flipped}");
+    for c in ["CASE corrupt_truncated.bin", "CASE corrupt_magic.bin"] {
+        let l = line(c);
+        assert!(l.contains("caught=1"), "{l}");
+    }
+    // no point state changed, no output written by a failing call
+    for case in [
+        "bad_scene_key",
+        "nan_strain",
+        "huge_increment",
+        "corrupt_save",
+    ] {
+        let l = line(&format!("STATE {case} "));
+        assert!(
+            l.contains("maxdiff=0 ") && l.ends_with("outputs_untouched=1"),
+            "{l}"
+        );
+    }
+    // the FreeFEM error text carries grainmat's message
+    assert!(out.contains("grainmat: gm_update_batch failed with GM_ERR_INVALID_INPUT"));
+    assert!(line("ALIVE").contains("ratio=1"));
+    assert!(out.contains("\nDONE"));
+
+    // Without try/catch the error ends the script with FreeFEM's error status and the message,
+    // not with a signal.
+    let script = dir.join("uncaught.edp");
+    std::fs::write(
+        &script,
+        "load \"grainmat\"\nint m = gmModel(\"[law]\\nkind = \\\"linear_elastic\\\"\\nyoung = 1e8\\npoisson = 0.3\\n\");\n\
+         int[int] ids = [0];\nint P = gmPoints(m, ids);\nreal z = 0;\nreal[int] e = [sqrt(z - 1)], o(1);\n\
+         real[int,int] T(9, 1);\ngmUpdate(P, e, o, o, o, o, o, T);\ncout << \"NOT REACHED\" << endl;\n",
+    )
+    .unwrap();
+    let (status, out) = run_edp(&script, &dir);
+    assert!(!status.success(), "{out}");
+    assert!(status.code().is_some(), "killed by a signal: {out}");
+    assert!(out.contains("non-finite"), "{out}");
+    assert!(!out.contains("NOT REACHED"));
+    done(&["ff-bad"]);
+}
