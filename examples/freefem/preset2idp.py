@@ -13,6 +13,7 @@ usage: preset2idp.py SCENE.toml OUTDIR
 """
 import json
 import math
+import os
 import sys
 import tomllib
 
@@ -83,6 +84,12 @@ def main():
     if tangent is not None and tangent not in ("elastic", "consistent", "secant"):
         fail(f"solver.tangent '{tangent}'")
 
+    if out.get("ellipticity_every", 0):
+        print(
+            "preset2idp: note: output.ellipticity_every is a post-processing probe of the Rust host "
+            "(the run is bitwise unchanged by it); the FreeFEM host does not probe, its columns are NaN",
+            file=sys.stderr,
+        )
     material = dict(scene["material"])
     if tangent is not None:
         material["tangent"] = tangent
@@ -114,8 +121,6 @@ def main():
         'string materialFile = "material.json";',
         "",
     ]
-    import os
-
     os.makedirs(sys.argv[2], exist_ok=True)
     with open(os.path.join(sys.argv[2], "problem.idp"), "w") as f:
         f.write("\n".join(lines))
