@@ -41,9 +41,10 @@ fn freefem_ready(test: &str) -> bool {
             if std::env::var_os("CI").is_some() {
                 panic!("{msg} -- CI is set, so this is a failure");
             }
-            eprintln!("\n!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!");
-            eprintln!("!!! {msg}");
-            eprintln!("!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!!\n");
+            // straight to the stderr handle: libtest captures eprintln! of passing tests
+            use std::io::Write as _;
+            let bar = "!".repeat(msg.len() + 8);
+            let _ = writeln!(std::io::stderr(), "\n{bar}\n!!! {msg} !!!\n{bar}\n");
             false
         }
     }
