@@ -293,6 +293,7 @@ double ff_update(const long &h, KN<double> *const &exx, KN<double> *const &eyy,
   need_size("exx", exx->N(), n);
   need_size("eyy", eyy->N(), n);
   need_size("gxy", gxy->N(), n);
+  if (n == 0) return 1.0;  // an empty set: nothing to update
   vector<double> de(3 * n), st(3 * n), tg(9 * n), r(n);
   vector<gm_status> each(n);
   for (long k = 0; k < n; ++k) {
@@ -347,12 +348,14 @@ long ff_step_ratios(const long &h, KN<double> *const &ratio) {
 
 long ff_commit(const long &h) {
   PointSet *s = set_of(h);
+  if (s->pts.empty()) return 0;
   check("gm_commit_batch", gm_commit_batch(s->pts.data(), s->pts.size()));
   return 0;
 }
 
 long ff_revert(const long &h) {
   PointSet *s = set_of(h);
+  if (s->pts.empty()) return 0;
   check("gm_revert_batch", gm_revert_batch(s->pts.data(), s->pts.size()));
   return 0;
 }
