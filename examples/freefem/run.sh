@@ -37,9 +37,17 @@ export FF_LOADPATH="$plugin_dir;/usr/lib/freefem++;/usr/lib/x86_64-linux-gnu/fre
 export FF_INCLUDEPATH="$out;/usr/include/freefem++/idp;/usr/share/freefem++/idp"
 cd "$out"
 t0=$(date +%s.%N)
-FreeFem++ -nw -ns -v 0 "$here/biaxial.edp" > freefem.log 2>&1 || {
-  status=$?; tail -20 freefem.log >&2; echo "run.sh: FreeFEM failed (status $status), log: $out/freefem.log" >&2; exit $status; }
+status=0
+FreeFem++ -nw -ns -v 0 "$here/biaxial.edp" > freefem.log 2>&1 || status=$?
 t1=$(date +%s.%N)
-python3 "$here/plot_curve.py" "$out/curve.csv" "$out/load_curve.png" || echo "run.sh: no load_curve.png" >&2
-tail -1 freefem.log
+# the curve so far is plotted also when the run stopped early
+if [ -s curve.csv ]; then
+  python3 "$here/plot_curve.py" "$out/curve.csv" "$out/load_curve.png" || echo "run.sh: no load_curve.png" >&2
+fi
+if [ $status -ne 0 ]; then
+  tail -20 freefem.log >&2
+  echo "run.sh: FreeFEM failed (status $status), log: $out/freefem.log" >&2
+  exit $status
+fi
+grep '^biaxial.edp:' freefem.log | tail -1
 python3 -c "import sys; print('run.sh: wall %.2f s (FreeFEM process), outputs in %s' % (float(sys.argv[2]) - float(sys.argv[1]), sys.argv[3]))" "$t0" "$t1" "$out"
