@@ -25,6 +25,9 @@ pub enum ErrorKind {
     Io,
     /// A panic was caught at the C boundary: a bug in grainmat.
     Internal,
+    /// The strain increment is finite but larger than the law accepts: recoverable, the host
+    /// retries with a smaller increment (the C ABI's `GM_ERR_INCREMENT_TOO_LARGE`).
+    IncrementTooLarge,
 }
 
 /// Error with a kind and a human-readable message that names the offending key or value.
@@ -49,6 +52,9 @@ impl GmError {
     }
     pub fn rve(message: impl Into<String>) -> Self {
         Self::new(ErrorKind::RveFailure, message)
+    }
+    pub fn too_large(message: impl Into<String>) -> Self {
+        Self::new(ErrorKind::IncrementTooLarge, message)
     }
 }
 

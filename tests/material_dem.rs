@@ -79,7 +79,7 @@ fn tangent_kinds_and_step_ratio() {
     p.revert();
     assert_eq!(
         p.update(&[0.0, -0.5, 0.0]).unwrap_err().kind,
-        grainmat::ErrorKind::InvalidInput
+        grainmat::ErrorKind::IncrementTooLarge
     );
     assert_eq!(
         p.update(&[f64::NAN, 0.0, 0.0]).unwrap_err().kind,

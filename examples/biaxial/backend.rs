@@ -13,15 +13,23 @@ pub struct MatError {
 }
 
 impl MatError {
-    /// RVE failure or an unusable increment: the solver cuts the increment back.
+    /// RVE failure or an increment too large (`GM_ERR_RVE_FAILURE`, `GM_ERR_INCREMENT_TOO_LARGE`:
+    /// see [`crate::ffi::STATUS_TABLE`]): the solver cuts the increment back. Host bugs
+    /// (`GM_ERR_INVALID_INPUT`: NaN, repeated points, unknown tangent kind) are not retried.
     pub fn recoverable(&self) -> bool {
-        self.status == 3 || self.status == 4
+        crate::ffi::status_retryable(self.status)
     }
 }
 
 impl std::fmt::Display for MatError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "material status {}: {}", self.status, self.message)
+        write!(
+            f,
+            "material status {} ({}): {}",
+            self.status,
+            crate::ffi::status_name(self.status),
+            self.message
+        )
     }
 }
 

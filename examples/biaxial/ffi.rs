@@ -26,6 +26,37 @@ type Status = u32;
 pub const GM_OK: Status = 0;
 pub const GM_ERR_BUFFER_TOO_SMALL: Status = 5;
 
+/// The `gm_status` values of include/grainmat.h, as a C host copies them from the header: code,
+/// name, and whether a smaller strain increment can make the failed call succeed (the solver
+/// cuts back on those and gives up on the others: retrying a host bug never helps).
+pub const STATUS_TABLE: [(Status, &str, bool); 12] = [
+    (0, "GM_OK", false),
+    (1, "GM_ERR_NULL_ARGUMENT", false),
+    (2, "GM_ERR_INVALID_SCENE", false),
+    (3, "GM_ERR_INVALID_INPUT", false),
+    (4, "GM_ERR_RVE_FAILURE", true),
+    (5, "GM_ERR_BUFFER_TOO_SMALL", false),
+    (6, "GM_ERR_VERSION_MISMATCH", false),
+    (7, "GM_ERR_CORRUPT_DATA", false),
+    (8, "GM_ERR_INVALID_STATE", false),
+    (9, "GM_ERR_IO", false),
+    (10, "GM_ERR_INTERNAL", false),
+    (11, "GM_ERR_INCREMENT_TOO_LARGE", true),
+];
+
+/// Name of a status ("GM_UNKNOWN_STATUS" for a value not in the table).
+pub fn status_name(status: Status) -> &'static str {
+    STATUS_TABLE
+        .iter()
+        .find(|s| s.0 == status)
+        .map_or("GM_UNKNOWN_STATUS", |s| s.1)
+}
+
+/// Can a smaller strain increment make a call that failed with `status` succeed?
+pub fn status_retryable(status: Status) -> bool {
+    STATUS_TABLE.iter().any(|s| s.0 == status && s.2)
+}
+
 /// The resolved `gm_*` entry points.
 #[derive(Clone, Copy)]
 #[allow(clippy::type_complexity)]

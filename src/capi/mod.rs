@@ -21,23 +21,29 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, OnceLock};
 
 /// Status code returned by every fallible `gm_` function (`GM_OK` or one of `GM_ERR_*`).
+/// `gm_status_name` gives each one's name, `gm_status_is_retryable` whether retrying the same
+/// call with a smaller strain increment can succeed.
 pub type gm_status = u32;
 
 /// Success.
 pub const GM_OK: gm_status = 0;
-/// A required pointer argument was NULL.
+/// A required pointer argument was NULL. A host bug: do not retry.
 pub const GM_ERR_NULL_ARGUMENT: gm_status = 1;
-/// The scene text could not be parsed, names an unknown key, or has a bad value (the message names it).
+/// The scene text could not be parsed, names an unknown key, has a bad value, or asks for more
+/// than its resource limits (`[rve.limits]`) allow (the message names the key, number and limit).
 pub const GM_ERR_INVALID_SCENE: gm_status = 2;
-/// An input value is unusable: NaN/Inf, a too large strain increment, an unknown tangent kind, repeated points in a batch.
+/// An input value is unusable whatever the increment size: NaN/Inf, an unknown tangent kind,
+/// repeated points in a batch, a bad batch size. A host bug: do not retry.
 pub const GM_ERR_INVALID_INPUT: gm_status = 3;
-/// The RVE could not follow the increment; retry with a smaller increment.
+/// The RVE could not follow the increment (blew up, non-finite result). Retryable: retry with
+/// a smaller increment.
 pub const GM_ERR_RVE_FAILURE: gm_status = 4;
 /// An output buffer is too small; `*written` holds the size needed.
 pub const GM_ERR_BUFFER_TOO_SMALL: gm_status = 5;
 /// A saved buffer comes from an incompatible format/ABI version or another law.
 pub const GM_ERR_VERSION_MISMATCH: gm_status = 6;
-/// A saved buffer is damaged (bad magic, checksum, truncated).
+/// A saved buffer is damaged (bad magic, checksum, truncated, or a decoded state that is not
+/// internally consistent: array lengths, indices, non-finite values, cell).
 pub const GM_ERR_CORRUPT_DATA: gm_status = 7;
 /// The call is not valid in the current state.
 pub const GM_ERR_INVALID_STATE: gm_status = 8;
@@ -45,6 +51,93 @@ pub const GM_ERR_INVALID_STATE: gm_status = 8;
 pub const GM_ERR_IO: gm_status = 9;
 /// A panic was caught at the C boundary: a bug in grainmat (please report it).
 pub const GM_ERR_INTERNAL: gm_status = 10;
+/// The strain increment is finite but larger than the law accepts (the DEM RVE's
+/// `rve.update.max_increment`, 1 for the closed-form laws). Retryable: retry with a smaller
+/// increment (the committed state is untouched).
+pub const GM_ERR_INCREMENT_TOO_LARGE: gm_status = 11;
+
+/// One row of the status table.
+pub struct StatusInfo {
+    pub code: gm_status,
+    /// The C name, e.g. `"GM_ERR_RVE_FAILURE"`.
+    pub name: &'static CStr,
+    /// The Rust error kind (`None` for `GM_OK`).
+    pub kind: Option<ErrorKind>,
+    /// Whether retrying the call with a smaller strain increment can succeed.
+    pub retryable: bool,
+}
+
+/// THE status table: codes, names, error kinds and retry advice (every mapping is derived from it).
+pub const STATUS_TABLE: [StatusInfo; 12] = {
+    const fn row(
+        code: gm_status,
+        name: &'static CStr,
+        kind: Option<ErrorKind>,
+        retryable: bool,
+    ) -> StatusInfo {
+        StatusInfo {
+            code,
+            name,
+            kind,
+            retryable,
+        }
+    }
+    use ErrorKind as K;
+    [
+        row(GM_OK, c"GM_OK", None, false),
+        row(GM_ERR_NULL_ARGUMENT, c"GM_ERR_NULL_ARGUMENT", Some(K::NullArgument), false),
+        row(GM_ERR_INVALID_SCENE, c"GM_ERR_INVALID_SCENE", Some(K::InvalidScene), false),
+        row(GM_ERR_INVALID_INPUT, c"GM_ERR_INVALID_INPUT", Some(K::InvalidInput), false),
+        row(GM_ERR_RVE_FAILURE, c"GM_ERR_RVE_FAILURE", Some(K::RveFailure), true),
+        row(GM_ERR_BUFFER_TOO_SMALL, c"GM_ERR_BUFFER_TOO_SMALL", Some(K::BufferTooSmall), false),
+        row(GM_ERR_VERSION_MISMATCH, c"GM_ERR_VERSION_MISMATCH", Some(K::VersionMismatch), false),
+        row(GM_ERR_CORRUPT_DATA, c"GM_ERR_CORRUPT_DATA", Some(K::CorruptData), false),
+        row(GM_ERR_INVALID_STATE, c"GM_ERR_INVALID_STATE", Some(K::InvalidState), false),
+        row(GM_ERR_IO, c"GM_ERR_IO", Some(K::Io), false),
+        row(GM_ERR_INTERNAL, c"GM_ERR_INTERNAL", Some(K::Internal), false),
+        row(GM_ERR_INCREMENT_TOO_LARGE, c"GM_ERR_INCREMENT_TOO_LARGE", Some(K::IncrementTooLarge), true),
+    ]
+};
+
+// The table is indexed by code.
+const _: () = {
+    let mut k = 0;
+    while k < STATUS_TABLE.len() {
+        assert!(STATUS_TABLE[k].code as usize == k);
+        k += 1;
+    }
+};
+
+/// The table row of a status, `None` for a value that is no status.
+pub fn status_info(status: gm_status) -> Option<&'static StatusInfo> {
+    STATUS_TABLE.get(status as usize)
+}
+
+/// The error kind of a failing status (an unknown value counts as `Internal`).
+pub fn kind_of_status(status: gm_status) -> ErrorKind {
+    status_info(status)
+        .and_then(|s| s.kind)
+        .unwrap_or(ErrorKind::Internal)
+}
+
+/// The name of a status as a static NUL-terminated string owned by the library (never free
+/// it): `"GM_OK"`, `"GM_ERR_RVE_FAILURE"`, ...; `"GM_UNKNOWN_STATUS"` for a value that is no
+/// status. Thread-safe; never fails.
+#[no_mangle]
+pub extern "C" fn gm_status_name(status: gm_status) -> *const c_char {
+    status_info(status)
+        .map_or(c"GM_UNKNOWN_STATUS", |s| s.name)
+        .as_ptr()
+}
+
+/// 1 if retrying the failed call with a smaller strain increment can succeed
+/// (`GM_ERR_RVE_FAILURE`, `GM_ERR_INCREMENT_TOO_LARGE`), else 0 (success, host bugs such as
+/// NaN input, repeated batch points or unknown tangent kinds, bad scenes, damaged saves, and
+/// values that are no status). Thread-safe; never fails.
+#[no_mangle]
+pub extern "C" fn gm_status_is_retryable(status: gm_status) -> u32 {
+    status_info(status).is_some_and(|s| s.retryable) as u32
+}
 
 /// Tangent kind: the elastic estimate (closed-form elasticity; Eq. 9 of Guo & Zhao for the DEM RVE).
 pub const GM_TANGENT_ELASTIC: u32 = 0;
@@ -58,20 +151,12 @@ pub use version::*;
 // The header's version (literals written by build.rs) and the save envelope's agree.
 const _: () = assert!(GM_ABI_VERSION == persist::ABI_VERSION);
 
-/// Map an [`ErrorKind`] onto its `gm_status` (one-to-one).
+/// Map an [`ErrorKind`] onto its `gm_status` (one-to-one, from [`STATUS_TABLE`]).
 pub fn status_of(kind: ErrorKind) -> gm_status {
-    match kind {
-        ErrorKind::NullArgument => GM_ERR_NULL_ARGUMENT,
-        ErrorKind::InvalidScene => GM_ERR_INVALID_SCENE,
-        ErrorKind::InvalidInput => GM_ERR_INVALID_INPUT,
-        ErrorKind::RveFailure => GM_ERR_RVE_FAILURE,
-        ErrorKind::BufferTooSmall => GM_ERR_BUFFER_TOO_SMALL,
-        ErrorKind::VersionMismatch => GM_ERR_VERSION_MISMATCH,
-        ErrorKind::CorruptData => GM_ERR_CORRUPT_DATA,
-        ErrorKind::InvalidState => GM_ERR_INVALID_STATE,
-        ErrorKind::Io => GM_ERR_IO,
-        ErrorKind::Internal => GM_ERR_INTERNAL,
-    }
+    STATUS_TABLE
+        .iter()
+        .find(|s| s.kind == Some(kind))
+        .map_or(GM_ERR_INTERNAL, |s| s.code)
 }
 
 /// Decode a tangent kind given by C.
@@ -90,7 +175,12 @@ thread_local! {
     static LAST_ERROR: RefCell<String> = const { RefCell::new(String::new()) };
 }
 
-fn set_last_error(msg: String) {
+fn set_last_error(mut msg: String) {
+    // A message quotes hostile input (a law name from a damaged save, scene text): a NUL in
+    // it would cut the C string short of the size gm_last_error reports.
+    if msg.contains('\0') {
+        msg = msg.replace('\0', "\\0");
+    }
     // try_with: during thread teardown the slot may be gone; losing the message is fine.
     let _ = LAST_ERROR.try_with(|e| *e.borrow_mut() = msg);
 }
@@ -316,6 +406,11 @@ pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_mo
             0 => threads_from_env()?,
             n => n,
         };
+        if threads > MAX_THREADS {
+            return Err(GmError::scene(format!(
+                "threads = {threads} (scene `threads` or GM_NUM_THREADS) is above the limit {MAX_THREADS}"
+            )));
+        }
         let handle = Box::new(gm_model {
             shared: Arc::new(ModelShared {
                 model,
@@ -328,6 +423,10 @@ pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_mo
         Ok(())
     })
 }
+
+/// Most batch worker threads a model may ask for (scene `threads` or `GM_NUM_THREADS`): each
+/// one is an OS thread with its own stack, spawned when the first batch runs.
+pub const MAX_THREADS: usize = 1024;
 
 fn threads_from_env() -> GmResult<usize> {
     match std::env::var("GM_NUM_THREADS") {
@@ -934,11 +1033,44 @@ pub unsafe extern "C" fn gm_point_load(
         let bytes = unsafe { std::slice::from_raw_parts(buf, len) };
         let payload = persist::open(bytes, m.shared.model.law())?;
         let p = m.shared.model.load_point(payload)?;
+        check_loaded(p.as_ref(), m.shared.model.state_names().len())?;
         let h = new_point_handle(&m.shared, p);
         // SAFETY: out checked non-NULL; writable.
         unsafe { write_one(out, h) };
         Ok(())
     })
+}
+
+/// What every law's loaded point must satisfy before it is handed out (the laws check their own
+/// payloads' structure; this is the common last line): finite stress, state and RVE geometry,
+/// and the state vector its model names. A failure is `CorruptData`.
+fn check_loaded(p: &dyn MaterialPoint, state_len: usize) -> GmResult<()> {
+    let corrupt = |what: &str| {
+        GmError::new(
+            ErrorKind::CorruptData,
+            format!("saved point decodes to a state with {what}: the buffer is damaged"),
+        )
+    };
+    if !crate::math::all_finite(&p.stress()) {
+        return Err(corrupt("a non-finite stress"));
+    }
+    let s = p.state();
+    if s.len() != state_len {
+        return Err(corrupt(&format!(
+            "{} state variables ({state_len} expected)",
+            s.len()
+        )));
+    }
+    if !s.iter().all(|v| v.is_finite()) {
+        return Err(corrupt("a non-finite state variable"));
+    }
+    if !p.particles().iter().flatten().all(|v| v.is_finite()) {
+        return Err(corrupt("a non-finite disc position or radius"));
+    }
+    if !p.contacts().iter().flatten().all(|v| v.is_finite()) {
+        return Err(corrupt("a non-finite contact"));
+    }
+    Ok(())
 }
 
 /// Particles of the point's RVE in its latest state, 3 doubles per disc: x, y, r (m).
@@ -1137,9 +1269,28 @@ mod tests {
             InvalidState,
             Io,
             Internal,
+            IncrementTooLarge,
         ];
         let codes: Vec<gm_status> = kinds.iter().map(|&k| status_of(k)).collect();
-        assert_eq!(codes, (1..=10).collect::<Vec<_>>());
+        assert_eq!(codes, (1..=11).collect::<Vec<_>>());
+        for (k, &code) in kinds.iter().zip(&codes) {
+            assert_eq!(kind_of_status(code), *k);
+        }
+        // Names: from the table, matching the constant names; unknown values named as such.
+        let name = |s| {
+            // SAFETY: gm_status_name returns a static NUL-terminated string.
+            unsafe { CStr::from_ptr(gm_status_name(s)) }
+                .to_str()
+                .unwrap()
+                .to_string()
+        };
+        assert_eq!(name(GM_OK), "GM_OK");
+        assert_eq!(name(GM_ERR_RVE_FAILURE), "GM_ERR_RVE_FAILURE");
+        assert_eq!(name(GM_ERR_INCREMENT_TOO_LARGE), "GM_ERR_INCREMENT_TOO_LARGE");
+        assert_eq!(name(12), "GM_UNKNOWN_STATUS");
+        assert_eq!(name(u32::MAX), "GM_UNKNOWN_STATUS");
+        let retry: Vec<gm_status> = (0..=12).filter(|&s| gm_status_is_retryable(s) == 1).collect();
+        assert_eq!(retry, vec![GM_ERR_RVE_FAILURE, GM_ERR_INCREMENT_TOO_LARGE]);
         for k in 0..3 {
             assert!(tangent_kind_from_u32(k).is_ok());
         }

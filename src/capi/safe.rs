@@ -7,18 +7,7 @@ use super::*;
 use std::ffi::CString;
 
 fn kind_of(status: gm_status) -> ErrorKind {
-    match status {
-        GM_ERR_NULL_ARGUMENT => ErrorKind::NullArgument,
-        GM_ERR_INVALID_SCENE => ErrorKind::InvalidScene,
-        GM_ERR_INVALID_INPUT => ErrorKind::InvalidInput,
-        GM_ERR_RVE_FAILURE => ErrorKind::RveFailure,
-        GM_ERR_BUFFER_TOO_SMALL => ErrorKind::BufferTooSmall,
-        GM_ERR_VERSION_MISMATCH => ErrorKind::VersionMismatch,
-        GM_ERR_CORRUPT_DATA => ErrorKind::CorruptData,
-        GM_ERR_INVALID_STATE => ErrorKind::InvalidState,
-        GM_ERR_IO => ErrorKind::Io,
-        _ => ErrorKind::Internal,
-    }
+    kind_of_status(status)
 }
 
 /// This thread's last error message.

@@ -81,8 +81,6 @@ pub struct Assembly {
     /// End index of each work chunk of the Verlet list; chunks hold about `PAIR_CHUNK` pairs
     /// and never split the pairs of one first disc `i`.
     chunk_ends: Vec<usize>,
-    /// A loaded state failed [`Self::check_pairs`]: stepping reports `CorruptData`.
-    corrupt: bool,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
     /// order, [`padded_len`] long. Not saved (a gather over the pair forces rebuilds it bitwise).
     disc_sums: Vec<DiscSum>,
@@ -277,7 +275,6 @@ impl<'de> Deserialize<'de> for Assembly {
             act: WorkList::default(),
             par_forces: Vec::new(),
             chunk_ends: w.chunk_ends,
-            corrupt: false,
             disc_sums: Vec::new(),
             hot: Vec::new(),
             wr: Vec::new(),
@@ -305,12 +302,12 @@ impl<'de> Deserialize<'de> for Assembly {
         ] {
             v.shrink_to_fit();
         }
-        // The saved adjacency is checked, then derived again from the pairs.
-        if a.check_pairs(&w.hist, &w.adj_start, &w.adj).is_ok() {
-            a.set_work_list(&w.hist);
-        } else {
-            a.corrupt = true;
-        }
+        // The whole decoded state is checked (a damaged file with a lucky checksum, a buggy
+        // writer): refused as a deserialization error, so never stepped or homogenized. The
+        // saved adjacency is checked, then derived again from the pairs.
+        a.check_loaded(&w.hist, &w.adj_start, &w.adj)
+            .map_err(|e| serde::de::Error::custom(format!("RVE state: {e}")))?;
+        a.set_work_list(&w.hist);
         Ok(a)
     }
 }
@@ -374,7 +371,6 @@ impl Assembly {
             act: WorkList::default(),
             par_forces: Vec::new(),
             chunk_ends: Vec::new(),
-            corrupt: false,
             disc_sums: Vec::new(),
             hot: Vec::new(),
             wr: Vec::new(),
@@ -627,33 +623,122 @@ impl Assembly {
     /// Check a Verlet list that did not come from [`build_pairs`] (deserialized) with its
     /// saved history and adjacency: disc arrays of one length, disc indices in range, shifts
     /// in `{−1, 0, 1}²`, per-pair arrays and adjacency of matching lengths.
-    fn check_pairs(&self, hist: &[f64], adj_start: &[u32], adj: &[u32]) -> GmResult<()> {
+    /// Internal consistency of a decoded state, before anything indexes with it: array
+    /// lengths, disc indices and image shifts of the Verlet list (sorted, within the discs),
+    /// work chunks, saved adjacency, finite values, positive masses, radii and cell. The
+    /// message names the first failure.
+    fn check_loaded(&self, hist: &[f64], adj_start: &[u32], adj: &[u32]) -> Result<(), String> {
         let p = &self.particles;
         let n = p.len();
         let m = self.pairs.len();
+        if n == 0 || n >= J_ROLE as usize || m >= J_ROLE as usize {
+            return Err(format!("{n} discs and {m} pairs (1 ..= 2^31 discs needed)"));
+        }
+        for (name, v) in [
+            ("x", &p.x),
+            ("y", &p.y),
+            ("vx", &p.vx),
+            ("vy", &p.vy),
+            ("omega", &p.omega),
+            ("inv_m", &p.inv_m),
+            ("inv_i", &p.inv_i),
+        ] {
+            if v.len() != n {
+                return Err(format!("{} values of {name} for {n} discs", v.len()));
+            }
+            if let Some(k) = v.iter().position(|x| !x.is_finite()) {
+                return Err(format!("{name}[{k}] = {} is not finite", v[k]));
+            }
+        }
+        for (name, v) in [("r", &p.r), ("inv_m", &p.inv_m), ("inv_i", &p.inv_i)] {
+            if let Some(k) = v.iter().position(|x| !(*x > 0.0 && x.is_finite())) {
+                return Err(format!("{name}[{k}] = {} is not > 0 and finite", v[k]));
+            }
+        }
+        let h = &self.cell.h;
+        let det = h.determinant();
+        if !(h.iter().all(|x| x.is_finite())
+            && self.cell.h_ref.iter().all(|x| x.is_finite())
+            && det > 0.0
+            && det.is_finite()
+            && self.cell.h_ref.determinant() > 0.0)
+        {
+            return Err(format!(
+                "a degenerate or non-finite cell (det H = {det:e}, det H_ref = {:e})",
+                self.cell.h_ref.determinant()
+            ));
+        }
+        self.contact.validate().map_err(|e| e.message)?;
+        self.integration.validate().map_err(|e| e.message)?;
+        for (name, v) in [
+            ("thickness", self.thickness),
+            ("density", self.density),
+            ("dt", self.dt),
+            ("skin", self.skin),
+        ] {
+            if !(v > 0.0 && v.is_finite()) {
+                return Err(format!("{name} = {v} is not > 0 and finite"));
+            }
+        }
+        for (name, v) in [("reach", self.reach), ("disp_bound", self.disp_bound)] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return Err(format!("{name} = {v} is not >= 0 and finite"));
+            }
+        }
+        if !(self.h_build_inv.iter().all(|x| x.is_finite())
+            && self.lvel.iter().all(|x| x.is_finite()))
+        {
+            return Err("a non-finite Verlet-list cell or velocity gradient".into());
+        }
         let ok_pair = |q: &Pair| {
-            q.i < q.j && (q.j as usize) < n && (-1..=1).contains(&q.sx) && (-1..=1).contains(&q.sy)
+            q.i < q.j
+                && (q.j as usize) < n
+                && (-1..=1).contains(&q.sx)
+                && (-1..=1).contains(&q.sy)
+                && q.kn >= 0.0
+                && q.kn.is_finite()
+                && q.rsum > 0.0
+                && q.rsum.is_finite()
         };
-        let ok = [&p.x, &p.y, &p.vx, &p.vy, &p.omega, &p.inv_m, &p.inv_i]
-            .iter()
-            .all(|v| v.len() == n)
-            && self.pairs.iter().all(ok_pair)
-            && hist.len() == m
-            && adj_start.len() == n + 1
+        if let Some(k) = self.pairs.iter().position(|q| !ok_pair(q)) {
+            let q = &self.pairs[k];
+            return Err(format!(
+                "Verlet pair {k} = ({}, {}, shift {} {}, kn {}, rsum {}) does not fit {n} discs",
+                q.i, q.j, q.sx, q.sy, q.kn, q.rsum
+            ));
+        }
+        let key = |q: &Pair| (q.i, q.j, q.sx, q.sy);
+        if let Some(k) = self
+            .pairs
+            .windows(2)
+            .position(|w| key(&w[0]) >= key(&w[1]))
+        {
+            return Err(format!("Verlet list not sorted at pair {}", k + 1));
+        }
+        if hist.len() != m || !hist.iter().all(|x| x.is_finite()) {
+            return Err(format!(
+                "{} tangential forces for {m} pairs, or a non-finite one",
+                hist.len()
+            ));
+        }
+        let adj_ok = adj_start.len() == n + 1
             && adj.len() == 2 * m
             && adj.iter().all(|&e| ((e & !J_ROLE) as usize) < m)
             && adj_start.windows(2).all(|w| w[0] <= w[1])
-            && adj_start[n] as usize == adj.len()
-            && self.chunk_ends.windows(2).all(|w| w[0] <= w[1])
-            && self.chunk_ends.last().copied().unwrap_or(0) == m;
-        if ok {
-            Ok(())
-        } else {
-            Err(GmError::new(
-                crate::error::ErrorKind::CorruptData,
-                "RVE state: inconsistent Verlet list",
-            ))
+            && adj_start[n] as usize == adj.len();
+        if !adj_ok {
+            return Err("inconsistent saved adjacency".into());
         }
+        let c = &self.chunk_ends;
+        let chunks_ok = c.windows(2).all(|w| w[0] < w[1])
+            && !c.first().is_some_and(|&e| e == 0 && m > 0)
+            && c.last().copied().unwrap_or(0) == m
+            && c.iter()
+                .all(|&e| e == m || self.pairs[e - 1].i != self.pairs[e].i);
+        if !chunks_ok {
+            return Err("inconsistent work chunks of the Verlet list".into());
+        }
+        Ok(())
     }
 
     fn needs_rebuild(&self) -> bool {
@@ -664,9 +749,6 @@ impl Assembly {
     /// Re-evaluate contact forces at the current positions, advancing tangential history by
     /// the relative motion over `dt_hist` seconds (0: no history change).
     pub fn evaluate_forces(&mut self, dt_hist: f64) -> [f64; 4] {
-        if self.corrupt {
-            return [0.0; 4];
-        }
         // The discs may have been moved from outside the step: refill the working list.
         self.refresh_work_list();
         pack_hot(&self.particles, &mut self.hot, &mut self.wr);
@@ -752,12 +834,6 @@ impl Assembly {
 
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
         let n = self.particles.len();
-        if self.corrupt {
-            return Err(GmError::new(
-                crate::error::ErrorKind::CorruptData,
-                "RVE state: inconsistent Verlet list",
-            ));
-        }
         if self.disc_sums.len() != padded_len(n) {
             // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
             let forces: Vec<PairForce> = self
@@ -896,10 +972,6 @@ impl Assembly {
     /// positions: the same operations as the contact loop on the same inputs (positions, cell,
     /// `kn`, `rsum`, tangential force), so bitwise what the last evaluation produced.
     fn pair_geometry_force(&self, k: usize) -> ([f64; 4], PairForce) {
-        if self.corrupt {
-            // A loaded list that failed its check may index past the discs.
-            return ([0.0; 4], PairForce::default());
-        }
         let q = &self.pairs[k];
         let p = &self.particles;
         let (i, j) = (q.i as usize, q.j as usize);
@@ -1260,24 +1332,36 @@ mod tests {
     }
 
     #[test]
-    fn loaded_verlet_list_that_fails_its_check_is_corrupt_data() {
+    fn loaded_state_that_fails_its_check_is_refused() {
         let a = small_rve();
         let json = serde_json::to_value(&a).unwrap();
-        let bad_index = {
+        let edit = |f: &dyn Fn(&mut serde_json::Value)| {
             let mut v = json.clone();
-            v["pairs"][0]["j"] = serde_json::json!(a.particles.len() + 5);
+            f(&mut v);
             v
         };
-        let bad_hist = {
-            let mut v = json.clone();
-            v["hist"].as_array_mut().unwrap().pop();
-            v
-        };
-        for v in [bad_index, bad_hist] {
-            let mut b: Assembly = serde_json::from_value(v).unwrap();
-            assert_eq!(b.contact_count(), 0);
-            let h = b.cell.h;
-            assert_eq!(b.step(&h).unwrap_err().kind, ErrorKind::CorruptData);
+        let n = a.particles.len();
+        let bad = [
+            edit(&|v| v["pairs"][0]["j"] = serde_json::json!(n + 5)),
+            edit(&|v| {
+                v["hist"].as_array_mut().unwrap().pop();
+            }),
+            edit(&|v| {
+                v["particles"]["x"].as_array_mut().unwrap().pop();
+            }),
+            edit(&|v| {
+                v["particles"]["r"].as_array_mut().unwrap().push(serde_json::json!(1e-3));
+            }),
+            edit(&|v| v["particles"]["inv_m"][3] = serde_json::json!(-1.0)),
+            edit(&|v| v["cell"]["h"] = serde_json::json!([0.0, 0.0, 0.0, 0.0])),
+            edit(&|v| v["dt"] = serde_json::json!(0.0)),
+            edit(&|v| v["adj_start"][1] = serde_json::json!(u32::MAX)),
+            edit(&|v| v["chunk_ends"] = serde_json::json!([1])),
+            edit(&|v| v["pairs"][1] = v["pairs"][0].clone()),
+        ];
+        for (k, v) in bad.into_iter().enumerate() {
+            let e = serde_json::from_value::<Assembly>(v).unwrap_err();
+            assert!(e.to_string().contains("RVE state"), "case {k}: {e}");
         }
         // The intact state loads and continues.
         let mut b: Assembly = serde_json::from_value(json).unwrap();

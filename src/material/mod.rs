@@ -200,7 +200,8 @@ pub fn decode_payload<T: serde::de::DeserializeOwned>(law: &str, payload: &[u8])
     })
 }
 
-/// Reject non-finite increments and increments whose magnitude exceeds `limit`.
+/// Reject non-finite increments (`InvalidInput`) and increments whose magnitude exceeds `limit`
+/// (`IncrementTooLarge`: recoverable by a smaller increment).
 pub fn check_increment(dstrain: &Voigt, limit: f64) -> GmResult<()> {
     if !crate::math::all_finite(dstrain) {
         return Err(GmError::input(format!(
@@ -209,8 +210,8 @@ pub fn check_increment(dstrain: &Voigt, limit: f64) -> GmResult<()> {
     }
     let m = dstrain.iter().fold(0.0f64, |a, x| a.max(x.abs()));
     if m > limit {
-        return Err(GmError::input(format!(
-            "strain increment {dstrain:?} exceeds the allowed magnitude {limit:e}"
+        return Err(GmError::too_large(format!(
+            "strain increment {dstrain:?} exceeds the allowed magnitude {limit:e}: retry with a smaller increment"
         )));
     }
     Ok(())

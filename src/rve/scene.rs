@@ -145,6 +145,44 @@ impl Default for UpdateSpec {
     }
 }
 
+/// Resource limits (`[rve.limits]`): a scene asking for more is refused up front by
+/// [`RveScene::validate`] (so by `gm_model_new`, with `GM_ERR_INVALID_SCENE`), before anything
+/// is allocated or packed. The defaults are far above every preset; raise them for a bigger RVE.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LimitSpec {
+    /// Largest `rve.particles.count` accepted (default 100 000; never above [`HARD_MAX_PARTICLES`]).
+    pub max_particles: usize,
+    /// Largest number of DEM steps one update may take: the deformation steps of the largest
+    /// accepted increment, `rve.update.max_increment / rve.update.max_strain_per_step`, and
+    /// `rve.update.relax_max_steps` each (default 10⁶).
+    pub max_update_steps: u64,
+    /// Largest `rve.packing.count × rve.packing.max_steps` (disc-steps) a packing may take
+    /// (default 10¹², i.e. the default 3·10⁶ steps up to about 330 000 discs).
+    pub max_packing_work: f64,
+    /// Largest `r_max / r_min` (the time step follows the smallest disc, the neighbour grid
+    /// the largest; default 100).
+    pub max_radius_ratio: f64,
+}
+
+/// Disc indices are 32-bit with one flag bit: no limit key can go above this many discs.
+pub const HARD_MAX_PARTICLES: usize = 1 << 30;
+
+/// Bytes of memory per disc of a packed RVE, a generous estimate (disc arrays, about three
+/// Verlet pairs per disc with their working-list copies, scratch), used in the limit messages.
+pub const BYTES_PER_DISC_ESTIMATE: usize = 600;
+
+impl Default for LimitSpec {
+    fn default() -> Self {
+        Self {
+            max_particles: 100_000,
+            max_update_steps: 1_000_000,
+            max_packing_work: 1e12,
+            max_radius_ratio: 100.0,
+        }
+    }
+}
+
 /// A complete RVE scene (`[rve]`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -154,6 +192,7 @@ pub struct RveScene {
     pub integration: IntegrationParams,
     pub packing: PackingSpec,
     pub update: UpdateSpec,
+    pub limits: LimitSpec,
 }
 
 impl RveScene {
@@ -161,10 +200,8 @@ impl RveScene {
     /// 5 % of the mean radius (estimate `δ/r̄ ≈ 2 p0 t / (Ec r̄)`), warns above 2 %.
     pub fn validate(&self) -> GmResult<Vec<String>> {
         let mut warnings = Vec::new();
+        self.check_limits()?;
         let p = &self.particles;
-        if p.count < 2 {
-            return Err(GmError::scene("rve.particles.count must be >= 2"));
-        }
         if !(p.r_min > 0.0 && p.r_max >= p.r_min && p.r_max.is_finite()) {
             return Err(GmError::scene(format!(
                 "rve.particles radii must satisfy 0 < r_min <= r_max, got {} .. {}",
@@ -225,6 +262,82 @@ impl RveScene {
             ));
         }
         Ok(warnings)
+    }
+
+    /// The resource limits of `[rve.limits]`, checked before anything is allocated: each
+    /// refusal names the number, the limit and the key that raises it.
+    pub fn check_limits(&self) -> GmResult<()> {
+        let l = &self.limits;
+        let p = &self.particles;
+        if l.max_particles > HARD_MAX_PARTICLES {
+            return Err(GmError::scene(format!(
+                "rve.limits.max_particles = {} is above the hard limit {HARD_MAX_PARTICLES} (32-bit disc indices)",
+                l.max_particles
+            )));
+        }
+        if p.count < 2 {
+            return Err(GmError::scene(format!(
+                "rve.particles.count = {} must be >= 2",
+                p.count
+            )));
+        }
+        if p.count > l.max_particles {
+            let gib = p.count as f64 * BYTES_PER_DISC_ESTIMATE as f64 / (1u64 << 30) as f64;
+            return Err(GmError::scene(format!(
+                "rve.particles.count = {} is above the limit {} (about {gib:.3} GiB of memory and a packing \
+                 time growing faster than the count); raise rve.limits.max_particles (at most {HARD_MAX_PARTICLES}) \
+                 if this RVE is meant",
+                p.count, l.max_particles
+            )));
+        }
+        if !(l.max_radius_ratio >= 1.0) {
+            return Err(GmError::scene(format!(
+                "rve.limits.max_radius_ratio = {} must be >= 1",
+                l.max_radius_ratio
+            )));
+        }
+        if p.r_min > 0.0 && p.r_max / p.r_min > l.max_radius_ratio {
+            return Err(GmError::scene(format!(
+                "rve.particles r_max / r_min = {} / {} = {:.4e} is above the limit {} (the time step follows \
+                 the smallest disc); raise rve.limits.max_radius_ratio if this is meant",
+                p.r_max,
+                p.r_min,
+                p.r_max / p.r_min,
+                l.max_radius_ratio
+            )));
+        }
+        let work = p.count as f64 * self.packing.max_steps as f64;
+        if !(l.max_packing_work > 0.0) || work > l.max_packing_work {
+            return Err(GmError::scene(format!(
+                "packing work rve.particles.count × rve.packing.max_steps = {} × {} = {work:.4e} disc-steps is above \
+                 the limit {:.4e}; lower rve.packing.max_steps or raise rve.limits.max_packing_work",
+                p.count, self.packing.max_steps, l.max_packing_work
+            )));
+        }
+        let u = &self.update;
+        if u.max_strain_per_step > 0.0 && u.max_increment.is_finite() {
+            let steps = u.max_increment / u.max_strain_per_step;
+            if steps > l.max_update_steps as f64 {
+                return Err(GmError::scene(format!(
+                    "the largest accepted increment needs rve.update.max_increment / rve.update.max_strain_per_step = \
+                     {} / {} = {steps:.4e} DEM steps, above the limit {}; raise max_strain_per_step, lower \
+                     max_increment or raise rve.limits.max_update_steps",
+                    u.max_increment, u.max_strain_per_step, l.max_update_steps
+                )));
+            }
+        } else if !u.max_increment.is_finite() {
+            return Err(GmError::scene(format!(
+                "rve.update.max_increment = {} must be finite",
+                u.max_increment
+            )));
+        }
+        if u.relax_max_steps > l.max_update_steps {
+            return Err(GmError::scene(format!(
+                "rve.update.relax_max_steps = {} is above the limit {}; raise rve.limits.max_update_steps",
+                u.relax_max_steps, l.max_update_steps
+            )));
+        }
+        Ok(())
     }
 
     /// Estimated mean overlap over mean radius at `p0`: `2 p0 t / (Ec r̄)`.
