@@ -45,6 +45,10 @@
 // Tangent kind: a secant estimate (laws without one return their elastic tangent).
 #define GM_TANGENT_SECANT 2
 
+// Most batch worker threads a model may ask for (scene `threads` or `GM_NUM_THREADS`): each
+// one is an OS thread with its own stack, spawned when the first batch runs.
+#define GM_MAX_THREADS 1024
+
 // Version of this header: `major*10000 + minor*100 + patch` of the crate version. Must equal
 // `gm_abi_version()` of the loaded library.
 #define GM_ABI_VERSION 100
@@ -68,21 +72,26 @@ typedef struct gm_model gm_model;
 typedef struct gm_point gm_point;
 
 // Status code returned by every fallible `gm_` function (`GM_OK` or one of `GM_ERR_*`).
+// `gm_status_name` gives each one's name, `gm_status_is_retryable` whether retrying the same
+// call with a smaller strain increment can succeed.
 typedef uint32_t gm_status;
 
 // Success.
 #define GM_OK 0
 
-// A required pointer argument was NULL.
+// A required pointer argument was NULL. A host bug: do not retry.
 #define GM_ERR_NULL_ARGUMENT 1
 
-// The scene text could not be parsed, names an unknown key, or has a bad value (the message names it).
+// The scene text could not be parsed, names an unknown key, has a bad value, or asks for more
+// than its resource limits (`[rve.limits]`) allow (the message names the key, number and limit).
 #define GM_ERR_INVALID_SCENE 2
 
-// An input value is unusable: NaN/Inf, a too large strain increment, an unknown tangent kind, repeated points in a batch.
+// An input value is unusable whatever the increment size: NaN/Inf, an unknown tangent kind,
+// repeated points in a batch, a bad batch size. A host bug: do not retry.
 #define GM_ERR_INVALID_INPUT 3
 
-// The RVE could not follow the increment; retry with a smaller increment.
+// The RVE could not follow the increment (blew up, non-finite result). Retryable: retry with
+// a smaller increment.
 #define GM_ERR_RVE_FAILURE 4
 
 // An output buffer is too small; `*written` holds the size needed.
@@ -91,7 +100,8 @@ typedef uint32_t gm_status;
 // A saved buffer comes from an incompatible format/ABI version or another law.
 #define GM_ERR_VERSION_MISMATCH 6
 
-// A saved buffer is damaged (bad magic, checksum, truncated).
+// A saved buffer is damaged (bad magic, checksum, truncated, or a decoded state that is not
+// internally consistent: array lengths, indices, non-finite values, cell).
 #define GM_ERR_CORRUPT_DATA 7
 
 // The call is not valid in the current state.
@@ -103,9 +113,25 @@ typedef uint32_t gm_status;
 // A panic was caught at the C boundary: a bug in grainmat (please report it).
 #define GM_ERR_INTERNAL 10
 
+// The strain increment is finite but larger than the law accepts (the DEM RVE's
+// `rve.update.max_increment`, 1 for the closed-form laws). Retryable: retry with a smaller
+// increment (the committed state is untouched).
+#define GM_ERR_INCREMENT_TOO_LARGE 11
+
 #ifdef __cplusplus
 extern "C" {
 #endif // __cplusplus
+
+// The name of a status as a static NUL-terminated string owned by the library (never free
+// it): `"GM_OK"`, `"GM_ERR_RVE_FAILURE"`, ...; `"GM_UNKNOWN_STATUS"` for a value that is no
+// status. Thread-safe; never fails.
+const char *gm_status_name(gm_status status);
+
+// 1 if retrying the failed call with a smaller strain increment can succeed
+// (`GM_ERR_RVE_FAILURE`, `GM_ERR_INCREMENT_TOO_LARGE`), else 0 (success, host bugs such as
+// NaN input, repeated batch points or unknown tangent kinds, bad scenes, damaged saves, and
+// values that are no status). Thread-safe; never fails.
+uint32_t gm_status_is_retryable(gm_status status);
 
 // The ABI version of the loaded library, `major*10000 + minor*100 + patch` of the crate version.
 // Compare with the `GM_ABI_VERSION` macro of the header the host was compiled against.

@@ -406,9 +406,9 @@ pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_mo
             0 => threads_from_env()?,
             n => n,
         };
-        if threads > MAX_THREADS {
+        if threads > GM_MAX_THREADS {
             return Err(GmError::scene(format!(
-                "threads = {threads} (scene `threads` or GM_NUM_THREADS) is above the limit {MAX_THREADS}"
+                "threads = {threads} (scene `threads` or GM_NUM_THREADS) is above the limit {GM_MAX_THREADS}"
             )));
         }
         let handle = Box::new(gm_model {
@@ -426,7 +426,7 @@ pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_mo
 
 /// Most batch worker threads a model may ask for (scene `threads` or `GM_NUM_THREADS`): each
 /// one is an OS thread with its own stack, spawned when the first batch runs.
-pub const MAX_THREADS: usize = 1024;
+pub const GM_MAX_THREADS: usize = 1024;
 
 fn threads_from_env() -> GmResult<usize> {
     match std::env::var("GM_NUM_THREADS") {
@@ -656,8 +656,10 @@ fn update_material(
 /// - `step_ratio` (out): 1 when all is well; below 1 the host should retry with the increment
 ///   scaled by about this factor (as PNEWDT).
 ///
-/// Errors (`GM_ERR_INVALID_INPUT` for NaN/Inf or too large increments, `GM_ERR_RVE_FAILURE`, ...):
-/// the committed state is untouched and no output is written. All outputs are caller-owned.
+/// Errors: `GM_ERR_INVALID_INPUT` for NaN/Inf entries (a host bug: do not retry),
+/// `GM_ERR_INCREMENT_TOO_LARGE` above the law's largest increment and `GM_ERR_RVE_FAILURE`
+/// (both retryable with a smaller increment, see `gm_status_is_retryable`), ...: the committed
+/// state is untouched and no output is written. All outputs are caller-owned.
 /// Thread safety: one thread at a time per point.
 ///
 /// # Safety
@@ -1032,7 +1034,15 @@ pub unsafe extern "C" fn gm_point_load(
         // SAFETY: buf non-NULL with len readable bytes (contract).
         let bytes = unsafe { std::slice::from_raw_parts(buf, len) };
         let payload = persist::open(bytes, m.shared.model.law())?;
-        let p = m.shared.model.load_point(payload)?;
+        let _ = crate::dem::assembly::take_load_refusal();
+        let p = m.shared.model.load_point(payload).map_err(|e| {
+            match crate::dem::assembly::take_load_refusal() {
+                Some(why) if e.kind == ErrorKind::CorruptData => {
+                    GmError::new(e.kind, format!("{}: {why}", e.message))
+                }
+                _ => e,
+            }
+        })?;
         check_loaded(p.as_ref(), m.shared.model.state_names().len())?;
         let h = new_point_handle(&m.shared, p);
         // SAFETY: out checked non-NULL; writable.

@@ -305,14 +305,31 @@ impl<'de> Deserialize<'de> for Assembly {
         // The whole decoded state is checked (a damaged file with a lucky checksum, a buggy
         // writer): refused as a deserialization error, so never stepped or homogenized. The
         // saved adjacency is checked, then derived again from the pairs.
-        a.check_loaded(&w.hist, &w.adj_start, &w.adj)
-            .map_err(|e| serde::de::Error::custom(format!("RVE state: {e}")))?;
+        if let Err(e) = a.check_loaded(&w.hist, &w.adj_start, &w.adj) {
+            let msg = format!("RVE state: {e}");
+            // Binary decoders (postcard) drop a custom error's text: keep it for the caller.
+            let _ = LOAD_REFUSAL.try_with(|r| *r.borrow_mut() = Some(msg.clone()));
+            return Err(serde::de::Error::custom(msg));
+        }
         a.set_work_list(&w.hist);
         Ok(a)
     }
 }
 
 const J_ROLE: u32 = 1 << 31;
+
+thread_local! {
+    static LOAD_REFUSAL: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
+}
+
+/// Why the last [`Assembly`] decoded on this thread was refused (and forget it): the decoders
+/// of binary formats report a refusal without its message, this keeps it for the caller.
+pub fn take_load_refusal() -> Option<String> {
+    LOAD_REFUSAL
+        .try_with(|r| r.borrow_mut().take())
+        .ok()
+        .flatten()
+}
 
 /// A contact (touching pair) as seen by homogenization and output.
 #[derive(Clone, Copy, Debug)]

@@ -265,11 +265,17 @@ static void error_paths(void) {
     CHECK_STATUS(gm_update(p, nan_inc, so, to, &ro), GM_ERR_INVALID_INPUT);
     CHECK(last_error_contains("non-finite"));
     CHECK_STATUS(gm_update(p, inf_inc, so, to, &ro), GM_ERR_INVALID_INPUT);
-    CHECK_STATUS(gm_update(p, huge, so, to, &ro), GM_ERR_INVALID_INPUT);
+    CHECK_STATUS(gm_update(p, huge, so, to, &ro), GM_ERR_INCREMENT_TOO_LARGE);
     CHECK(last_error_contains("exceeds"));
     CHECK_STATUS(gm_update_tangent(p, good, 7, so, to, &ro), GM_ERR_INVALID_INPUT);
     CHECK(last_error_contains("tangent_kind 7"));
     CHECK(untouched(so, 3) && untouched(to, 9) && untouched(&ro, 1));
+    /* Retry advice: a smaller increment helps the too-large one, never NaN or a bad kind. */
+    CHECK(gm_status_is_retryable(GM_ERR_INCREMENT_TOO_LARGE) == 1);
+    CHECK(gm_status_is_retryable(GM_ERR_RVE_FAILURE) == 1);
+    CHECK(gm_status_is_retryable(GM_ERR_INVALID_INPUT) == 0);
+    CHECK(gm_status_is_retryable(GM_OK) == 0);
+    CHECK(gm_status_is_retryable(12345) == 0);
     CHECK_STATUS(gm_commit(NULL), GM_ERR_NULL_ARGUMENT);
     CHECK_STATUS(gm_revert(NULL), GM_ERR_NULL_ARGUMENT);
     CHECK_STATUS(gm_stress(NULL, so), GM_ERR_NULL_ARGUMENT);
@@ -353,7 +359,7 @@ static void error_paths(void) {
     check_committed(p, ref, nref);
 
     /* gm_last_error: size query, truncation, NUL termination. */
-    CHECK_STATUS(gm_update(p, huge, so, to, &ro), GM_ERR_INVALID_INPUT);
+    CHECK_STATUS(gm_update(p, huge, so, to, &ro), GM_ERR_INCREMENT_TOO_LARGE);
     size_t need = gm_last_error(NULL, 0);
     char *full = malloc(need);
     CHECK(full != NULL);
@@ -370,6 +376,31 @@ static void error_paths(void) {
     gm_point_free(p);
     gm_model_free(em);
     gm_model_free(m);
+}
+
+static void status_names(void) {
+    static const struct {
+        gm_status code;
+        const char *name;
+    } table[] = {
+        {GM_OK, "GM_OK"},
+        {GM_ERR_NULL_ARGUMENT, "GM_ERR_NULL_ARGUMENT"},
+        {GM_ERR_INVALID_SCENE, "GM_ERR_INVALID_SCENE"},
+        {GM_ERR_INVALID_INPUT, "GM_ERR_INVALID_INPUT"},
+        {GM_ERR_RVE_FAILURE, "GM_ERR_RVE_FAILURE"},
+        {GM_ERR_BUFFER_TOO_SMALL, "GM_ERR_BUFFER_TOO_SMALL"},
+        {GM_ERR_VERSION_MISMATCH, "GM_ERR_VERSION_MISMATCH"},
+        {GM_ERR_CORRUPT_DATA, "GM_ERR_CORRUPT_DATA"},
+        {GM_ERR_INVALID_STATE, "GM_ERR_INVALID_STATE"},
+        {GM_ERR_IO, "GM_ERR_IO"},
+        {GM_ERR_INTERNAL, "GM_ERR_INTERNAL"},
+        {GM_ERR_INCREMENT_TOO_LARGE, "GM_ERR_INCREMENT_TOO_LARGE"},
+    };
+    for (size_t k = 0; k < sizeof table / sizeof table[0]; k++) {
+        CHECK(strcmp(gm_status_name(table[k].code), table[k].name) == 0);
+    }
+    CHECK(strcmp(gm_status_name(12), "GM_UNKNOWN_STATUS") == 0);
+    CHECK(strcmp(gm_status_name((gm_status)-1), "GM_UNKNOWN_STATUS") == 0);
 }
 
 static void model_outlives_points(void) {
@@ -423,6 +454,7 @@ static void critical_band(void) {
 }
 
 int main(void) {
+    status_names();
     versions();
     exact_elasticity();
     const double small[3] = {2e-5, -1e-5, 3e-5};

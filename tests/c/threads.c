@@ -79,7 +79,7 @@ int main(void) {
     CHECK_OK(gm_init_point(m, 9, &mp));
     double s[3], t[9], r;
     const double huge[3] = {5.0, 0, 0};
-    CHECK_STATUS(gm_update(mp, huge, s, t, &r), GM_ERR_INVALID_INPUT);
+    CHECK_STATUS(gm_update(mp, huge, s, t, &r), GM_ERR_INCREMENT_TOO_LARGE);
 
     job jobs[2] = {{m, 0, {0}, 1, {0}, 0}, {m, 1, {0}, 0, {0}, 0}};
     pthread_t th[2];
