@@ -218,8 +218,10 @@ void gm_point_free(gm_point *point);
 // - `step_ratio` (out): 1 when all is well; below 1 the host should retry with the increment
 //   scaled by about this factor (as PNEWDT).
 //
-// Errors (`GM_ERR_INVALID_INPUT` for NaN/Inf or too large increments, `GM_ERR_RVE_FAILURE`, ...):
-// the committed state is untouched and no output is written. All outputs are caller-owned.
+// Errors: `GM_ERR_INVALID_INPUT` for NaN/Inf entries (a host bug: do not retry),
+// `GM_ERR_INCREMENT_TOO_LARGE` above the law's largest increment and `GM_ERR_RVE_FAILURE`
+// (both retryable with a smaller increment, see `gm_status_is_retryable`), ...: the committed
+// state is untouched and no output is written. All outputs are caller-owned.
 // Thread safety: one thread at a time per point.
 //
 // # Safety

@@ -19,7 +19,11 @@ fn host_bin() -> PathBuf {
     let exe = std::env::current_exe().unwrap();
     let profile_dir = exe.parent().unwrap().parent().unwrap();
     let target_dir = profile_dir.parent().unwrap();
-    let profile = profile_dir.file_name().unwrap().to_string_lossy().to_string();
+    let profile = profile_dir
+        .file_name()
+        .unwrap()
+        .to_string_lossy()
+        .to_string();
     let mut cmd = Command::new(env!("CARGO"));
     cmd.args(["build", "--example", "biaxial", "--quiet"])
         .arg("--target-dir")
@@ -34,7 +38,10 @@ fn host_bin() -> PathBuf {
             cmd.args(["--profile", other]);
         }
     }
-    assert!(cmd.status().unwrap().success(), "cannot build the biaxial example");
+    assert!(
+        cmd.status().unwrap().success(),
+        "cannot build the biaxial example"
+    );
     let bin = profile_dir.join("examples").join("biaxial");
     assert!(bin.exists(), "{} missing", bin.display());
     bin
@@ -211,7 +218,10 @@ fn sigkilled_and_resumed_runs_end_bitwise_identical() {
          uninterrupted run {full_s:.1} s"
     );
     assert!(kills >= 4, "only {kills} kills landed");
-    assert!(mid_write, "the kill meant for a checkpoint write did not land inside one");
+    assert!(
+        mid_write,
+        "the kill meant for a checkpoint write did not land inside one"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["resumed"], true, "the last run did not resume");
@@ -221,29 +231,46 @@ fn sigkilled_and_resumed_runs_end_bitwise_identical() {
         b.iter().map(|x| &x.0).collect::<Vec<_>>()
     );
     for ((name, x), (_, y)) in a.iter().zip(&b) {
-        assert!(x == y, "{name} differs between the uninterrupted and the killed run");
+        assert!(
+            x == y,
+            "{name} differs between the uninterrupted and the killed run"
+        );
     }
 
     // A damaged checkpoint is refused with a message, never loaded.
     let good = std::fs::read(&ckpt).unwrap();
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
-        ("flipped byte", {
-            let mut b = good.clone();
-            let k = b.len() / 2;
-            b[k] ^= 0x04;
-            b
-        }, "damaged"),
+        (
+            "flipped byte",
+            {
+                let mut b = good.clone();
+                let k = b.len() / 2;
+                b[k] ^= 0x04;
+                b
+            },
+            "damaged",
+        ),
         ("truncated", good[..good.len() * 2 / 3].to_vec(), "damaged"),
         ("empty", Vec::new(), "not a biaxial host checkpoint"),
-        ("foreign file", b"P6\n3 2\n255\n......".to_vec(), "not a biaxial host checkpoint"),
+        (
+            "foreign file",
+            b"P6\n3 2\n255\n......".to_vec(),
+            "not a biaxial host checkpoint",
+        ),
     ];
     for (what, bytes, expect) in cases {
         let d = out_dir(&format!("damaged-{}", what.replace(' ', "-")));
         std::fs::write(d.join("checkpoint.bin"), &bytes).unwrap();
         let o = start(&bin, &d, true, None).wait_with_output().unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "{what}: a damaged checkpoint was accepted");
-        assert!(err.contains(expect), "{what}: message {err:?} lacks {expect:?}");
+        assert!(
+            !o.status.success(),
+            "{what}: a damaged checkpoint was accepted"
+        );
+        assert!(
+            err.contains(expect),
+            "{what}: message {err:?} lacks {expect:?}"
+        );
         assert!(!d.join("curve.csv").exists(), "{what}: the host ran on");
     }
 }

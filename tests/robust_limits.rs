@@ -18,7 +18,11 @@ fn refused(scene: &str) -> String {
     let e = CModel::new(scene).err().expect("scene accepted");
     assert_eq!(e.kind, ErrorKind::InvalidScene, "{}", e.message);
     // Refused up front: nothing packed (generous bound for a loaded shared machine).
-    assert!(t.elapsed().as_secs_f64() < 5.0, "refusal took {:?}", t.elapsed());
+    assert!(
+        t.elapsed().as_secs_f64() < 5.0,
+        "refusal took {:?}",
+        t.elapsed()
+    );
     e.message
 }
 
@@ -71,7 +75,10 @@ fn scenes_whose_updates_or_packing_would_never_end_are_refused() {
         "count = 50",
         "[law.rve.update]\nmax_strain_per_step = 1e-12\n",
     ));
-    assert!(m.contains("rve.limits.max_update_steps") && m.contains("2.0000e11"), "{m}");
+    assert!(
+        m.contains("rve.limits.max_update_steps") && m.contains("2.0000e11"),
+        "{m}"
+    );
     let m = refused(&dem_scene(
         "count = 50",
         "[law.rve.update]\nrelax_max_steps = 18446744073709551615\n",
@@ -93,8 +100,13 @@ fn scenes_whose_updates_or_packing_would_never_end_are_refused() {
 
 #[test]
 fn a_million_batch_threads_are_refused() {
-    let m = refused("threads = 1000000\n[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\n");
-    assert!(m.contains("1000000") && m.contains(&GM_MAX_THREADS.to_string()), "{m}");
+    let m = refused(
+        "threads = 1000000\n[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\n",
+    );
+    assert!(
+        m.contains("1000000") && m.contains(&GM_MAX_THREADS.to_string()),
+        "{m}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -106,7 +118,12 @@ fn model(text: &str) -> *mut gm_model {
     let c = std::ffi::CString::new(text).unwrap();
     let mut m = std::ptr::null_mut();
     // SAFETY: NUL-terminated text, local out-pointer.
-    assert_eq!(unsafe { gm_model_new(c.as_ptr(), &mut m) }, GM_OK, "{}", last_error());
+    assert_eq!(
+        unsafe { gm_model_new(c.as_ptr(), &mut m) },
+        GM_OK,
+        "{}",
+        last_error()
+    );
     m
 }
 
@@ -155,7 +172,10 @@ fn mutated_and_resealed_dem_saves_are_corrupt_data_never_a_panic() {
         let de = [1e-4 * k as f64, -5e-4, 2e-4];
         // SAFETY: live point, local buffers.
         unsafe {
-            assert_eq!(gm_update(p, de.as_ptr(), s.as_mut_ptr(), t.as_mut_ptr(), &mut r), GM_OK);
+            assert_eq!(
+                gm_update(p, de.as_ptr(), s.as_mut_ptr(), t.as_mut_ptr(), &mut r),
+                GM_OK
+            );
             assert_eq!(gm_commit(p), GM_OK);
         }
     }
@@ -218,7 +238,10 @@ fn mutated_and_resealed_dem_saves_are_corrupt_data_never_a_panic() {
         "{cases} mutated saves: {corrupt} corrupt ({state_refusals} by the state checks), {loaded} loaded"
     );
     // The state checks are what refuses many of them (the decoder alone let them through).
-    assert!(state_refusals > cases / 50, "only {state_refusals} refusals by the state checks");
+    assert!(
+        state_refusals > cases / 50,
+        "only {state_refusals} refusals by the state checks"
+    );
     // SAFETY: freed once.
     unsafe {
         gm_point_free(p);
@@ -244,7 +267,11 @@ fn every_truncation_of_a_real_save_is_corrupt_data() {
         let st = unsafe {
             gm_point_load(
                 m,
-                if c.is_empty() { [0u8].as_ptr() } else { c.as_ptr() },
+                if c.is_empty() {
+                    [0u8].as_ptr()
+                } else {
+                    c.as_ptr()
+                },
                 c.len(),
                 &mut q,
             )
@@ -274,7 +301,11 @@ fn last_error_message_with_a_nul_from_a_law_name_is_escaped() {
     let mut buf = vec![0xAAu8; need];
     unsafe { gm_last_error(buf.as_mut_ptr().cast(), need) };
     assert_eq!(buf.iter().position(|&c| c == 0), Some(need - 1), "{buf:?}");
-    assert!(last_error().contains("linear\\0elastic"), "{}", last_error());
+    assert!(
+        last_error().contains("linear\\0elastic"),
+        "{}",
+        last_error()
+    );
     // SAFETY: freed once.
     unsafe { gm_model_free(m) };
 }
@@ -302,7 +333,7 @@ fn increment_too_large_is_its_own_retryable_status() {
     assert!(r.stress.iter().all(|x| x.is_finite()) && de.abs() <= 0.2);
     let e = p.update(&[f64::NAN, 0.0, 0.0]).unwrap_err();
     assert_eq!(gm_status_is_retryable(status_of(e.kind)), 0);
-    let raw = std::ffi::CStr::from_bytes_with_nul(b"GM_ERR_INCREMENT_TOO_LARGE\0").unwrap();
+    let raw = c"GM_ERR_INCREMENT_TOO_LARGE";
     // SAFETY: gm_status_name returns a static NUL-terminated string.
     let name = unsafe { std::ffi::CStr::from_ptr(gm_status_name(GM_ERR_INCREMENT_TOO_LARGE)) };
     assert_eq!(name, raw);

@@ -17,7 +17,11 @@ fn main() {
     let target = args.first().map(String::as_str).unwrap_or("all");
     let execs: u64 = args
         .get(1)
-        .map(|s| s.replace('_', "").parse().expect("EXECUTIONS must be an integer"))
+        .map(|s| {
+            s.replace('_', "")
+                .parse()
+                .expect("EXECUTIONS must be an integer")
+        })
         .unwrap_or(1_000_000);
     let seed: u64 = args
         .get(2)
@@ -53,14 +57,20 @@ fn main() {
             stats.execs as f64 / dt,
             statuses.join(" "),
             if stats.validated_only > 0 {
-                format!("; {} scenes only validated (packing too long)", stats.validated_only)
+                format!(
+                    "; {} scenes only validated (packing too long)",
+                    stats.validated_only
+                )
             } else {
                 String::new()
             }
         );
         if let Err((msg, input)) = r {
             let hex: String = input.iter().map(|b| format!("{b:02x}")).collect();
-            println!("INVARIANT BROKEN in {name} at execution {}: {msg}\ninput: {hex}", stats.execs);
+            println!(
+                "INVARIANT BROKEN in {name} at execution {}: {msg}\ninput: {hex}",
+                stats.execs
+            );
             failed = true;
         }
     }

@@ -467,7 +467,8 @@ pub fn mutate_save(u: &mut Unstructured, base: &[u8]) -> arbitrary::Result<Vec<u
             3 => {
                 // Postcard varints: a large length prefix.
                 let k = pick(u, &b)?;
-                let ins: &[u8] = u.choose(&[&[0xff, 0xff, 0xff, 0x0f][..], &[0x80][..], &[0][..]])?;
+                let ins: &[u8] =
+                    u.choose(&[&[0xff, 0xff, 0xff, 0x0f][..], &[0x80][..], &[0][..]])?;
                 b.splice(k..k, ins.iter().copied());
                 fix_len(&mut b, p0, ins.len() as i64);
             }
@@ -652,14 +653,9 @@ fn checked_update(
         let st = unsafe {
             match kind {
                 None => gm_update(p, de.as_ptr(), s.as_mut_ptr(), t.as_mut_ptr(), &mut r),
-                Some(k) => gm_update_tangent(
-                    p,
-                    de.as_ptr(),
-                    k,
-                    s.as_mut_ptr(),
-                    t.as_mut_ptr(),
-                    &mut r,
-                ),
+                Some(k) => {
+                    gm_update_tangent(p, de.as_ptr(), k, s.as_mut_ptr(), t.as_mut_ptr(), &mut r)
+                }
             }
         };
         (st, s, t, r)
@@ -672,7 +668,9 @@ fn checked_update(
             return Err(format!("gm_update failed ({st}) but wrote outputs"));
         }
         if save(p) != before {
-            return Err(format!("gm_update failed ({st}) and changed the committed state"));
+            return Err(format!(
+                "gm_update failed ({st}) and changed the committed state"
+            ));
         }
         let finite = de.iter().all(|x| x.is_finite());
         if !finite && st != GM_ERR_INVALID_INPUT {
@@ -740,7 +738,12 @@ pub fn sequence(fx: &Fixture, stats: &mut Stats, data: &[u8]) -> R<()> {
     r
 }
 
-fn run_sequence(u: &mut Unstructured, stats: &mut Stats, pts: &[*mut gm_point], dem: bool) -> R<()> {
+fn run_sequence(
+    u: &mut Unstructured,
+    stats: &mut Stats,
+    pts: &[*mut gm_point],
+    dem: bool,
+) -> R<()> {
     let ops = u.int_in_range(1..=if dem { 6 } else { 24u8 }).unwrap_or(1);
     for _ in 0..ops {
         if u.is_empty() {
@@ -835,7 +838,9 @@ fn batch(u: &mut Unstructured, stats: &mut Stats, pts: &[*mut gm_point]) -> R<()
     check_not_internal(st, "gm_update_batch")?;
     if repeated {
         if st != GM_ERR_INVALID_INPUT || !untouched(&s) || each.iter().any(|&e| e != u32::MAX) {
-            return Err(format!("a batch with a repeated point returned {st} or wrote outputs"));
+            return Err(format!(
+                "a batch with a repeated point returned {st} or wrote outputs"
+            ));
         }
         return check_error_message(u, "gm_update_batch");
     }
@@ -849,21 +854,28 @@ fn batch(u: &mut Unstructured, stats: &mut Stats, pts: &[*mut gm_point]) -> R<()
             // Bitwise the single call.
             let d = [de[3 * k], de[3 * k + 1], de[3 * k + 2]];
             let (st1, s1, t1, r1) = update(sel[k], &d);
-            let same = |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
+            let same =
+                |a: &[f64], b: &[f64]| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits());
             if st1 != GM_OK || !same(sk, &s1) || !same(tk, &t1) || rk.to_bits() != r1.to_bits() {
                 return Err(format!("batch point {k} differs from gm_update"));
             }
         } else if !(untouched(sk) && untouched(tk) && rk.to_bits() == SENTINEL) {
-            return Err(format!("batch point {k} failed but its outputs were written"));
+            return Err(format!(
+                "batch point {k} failed but its outputs were written"
+            ));
         }
         if save(sel[k]) != saves[k] {
-            return Err(format!("batch point {k}: committed state changed by an update"));
+            return Err(format!(
+                "batch point {k}: committed state changed by an update"
+            ));
         }
     }
     let first_bad = each.iter().position(|&e| e != GM_OK);
     let want = first_bad.map_or(GM_OK, |k| each[k]);
     if st != want {
-        return Err(format!("batch returned {st}, first failing point says {want}"));
+        return Err(format!(
+            "batch returned {st}, first failing point says {want}"
+        ));
     }
     if u.ratio(1, 2).unwrap_or(false) && !sel.is_empty() {
         // SAFETY: distinct live points.
@@ -912,7 +924,13 @@ pub const TARGETS: [&str; 3] = ["scene", "load", "sequence"];
 
 /// Run `execs` executions of `target` from `seed`; stop at the first broken invariant, which is
 /// returned with the input that broke it.
-pub fn run(target: &str, seed: u64, execs: u64, fx: &Fixture, stats: &mut Stats) -> Result<(), (String, Vec<u8>)> {
+pub fn run(
+    target: &str,
+    seed: u64,
+    execs: u64,
+    fx: &Fixture,
+    stats: &mut Stats,
+) -> Result<(), (String, Vec<u8>)> {
     let mut rng = Rng::new(seed);
     let mut data = Vec::new();
     for _ in 0..execs {

@@ -85,17 +85,67 @@ pub const STATUS_TABLE: [StatusInfo; 12] = {
     use ErrorKind as K;
     [
         row(GM_OK, c"GM_OK", None, false),
-        row(GM_ERR_NULL_ARGUMENT, c"GM_ERR_NULL_ARGUMENT", Some(K::NullArgument), false),
-        row(GM_ERR_INVALID_SCENE, c"GM_ERR_INVALID_SCENE", Some(K::InvalidScene), false),
-        row(GM_ERR_INVALID_INPUT, c"GM_ERR_INVALID_INPUT", Some(K::InvalidInput), false),
-        row(GM_ERR_RVE_FAILURE, c"GM_ERR_RVE_FAILURE", Some(K::RveFailure), true),
-        row(GM_ERR_BUFFER_TOO_SMALL, c"GM_ERR_BUFFER_TOO_SMALL", Some(K::BufferTooSmall), false),
-        row(GM_ERR_VERSION_MISMATCH, c"GM_ERR_VERSION_MISMATCH", Some(K::VersionMismatch), false),
-        row(GM_ERR_CORRUPT_DATA, c"GM_ERR_CORRUPT_DATA", Some(K::CorruptData), false),
-        row(GM_ERR_INVALID_STATE, c"GM_ERR_INVALID_STATE", Some(K::InvalidState), false),
+        row(
+            GM_ERR_NULL_ARGUMENT,
+            c"GM_ERR_NULL_ARGUMENT",
+            Some(K::NullArgument),
+            false,
+        ),
+        row(
+            GM_ERR_INVALID_SCENE,
+            c"GM_ERR_INVALID_SCENE",
+            Some(K::InvalidScene),
+            false,
+        ),
+        row(
+            GM_ERR_INVALID_INPUT,
+            c"GM_ERR_INVALID_INPUT",
+            Some(K::InvalidInput),
+            false,
+        ),
+        row(
+            GM_ERR_RVE_FAILURE,
+            c"GM_ERR_RVE_FAILURE",
+            Some(K::RveFailure),
+            true,
+        ),
+        row(
+            GM_ERR_BUFFER_TOO_SMALL,
+            c"GM_ERR_BUFFER_TOO_SMALL",
+            Some(K::BufferTooSmall),
+            false,
+        ),
+        row(
+            GM_ERR_VERSION_MISMATCH,
+            c"GM_ERR_VERSION_MISMATCH",
+            Some(K::VersionMismatch),
+            false,
+        ),
+        row(
+            GM_ERR_CORRUPT_DATA,
+            c"GM_ERR_CORRUPT_DATA",
+            Some(K::CorruptData),
+            false,
+        ),
+        row(
+            GM_ERR_INVALID_STATE,
+            c"GM_ERR_INVALID_STATE",
+            Some(K::InvalidState),
+            false,
+        ),
         row(GM_ERR_IO, c"GM_ERR_IO", Some(K::Io), false),
-        row(GM_ERR_INTERNAL, c"GM_ERR_INTERNAL", Some(K::Internal), false),
-        row(GM_ERR_INCREMENT_TOO_LARGE, c"GM_ERR_INCREMENT_TOO_LARGE", Some(K::IncrementTooLarge), true),
+        row(
+            GM_ERR_INTERNAL,
+            c"GM_ERR_INTERNAL",
+            Some(K::Internal),
+            false,
+        ),
+        row(
+            GM_ERR_INCREMENT_TOO_LARGE,
+            c"GM_ERR_INCREMENT_TOO_LARGE",
+            Some(K::IncrementTooLarge),
+            true,
+        ),
     ]
 };
 
@@ -1296,10 +1346,15 @@ mod tests {
         };
         assert_eq!(name(GM_OK), "GM_OK");
         assert_eq!(name(GM_ERR_RVE_FAILURE), "GM_ERR_RVE_FAILURE");
-        assert_eq!(name(GM_ERR_INCREMENT_TOO_LARGE), "GM_ERR_INCREMENT_TOO_LARGE");
+        assert_eq!(
+            name(GM_ERR_INCREMENT_TOO_LARGE),
+            "GM_ERR_INCREMENT_TOO_LARGE"
+        );
         assert_eq!(name(12), "GM_UNKNOWN_STATUS");
         assert_eq!(name(u32::MAX), "GM_UNKNOWN_STATUS");
-        let retry: Vec<gm_status> = (0..=12).filter(|&s| gm_status_is_retryable(s) == 1).collect();
+        let retry: Vec<gm_status> = (0..=12)
+            .filter(|&s| gm_status_is_retryable(s) == 1)
+            .collect();
         assert_eq!(retry, vec![GM_ERR_RVE_FAILURE, GM_ERR_INCREMENT_TOO_LARGE]);
         for k in 0..3 {
             assert!(tangent_kind_from_u32(k).is_ok());

@@ -725,11 +725,7 @@ impl Assembly {
             ));
         }
         let key = |q: &Pair| (q.i, q.j, q.sx, q.sy);
-        if let Some(k) = self
-            .pairs
-            .windows(2)
-            .position(|w| key(&w[0]) >= key(&w[1]))
-        {
+        if let Some(k) = self.pairs.windows(2).position(|w| key(&w[0]) >= key(&w[1])) {
             return Err(format!("Verlet list not sorted at pair {}", k + 1));
         }
         if hist.len() != m || !hist.iter().all(|x| x.is_finite()) {
@@ -1221,7 +1217,6 @@ fn sign(v: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::error::ErrorKind;
 
     #[test]
     fn sign_is_the_float_of_the_two_compares() {
@@ -1367,7 +1362,10 @@ mod tests {
                 v["particles"]["x"].as_array_mut().unwrap().pop();
             }),
             edit(&|v| {
-                v["particles"]["r"].as_array_mut().unwrap().push(serde_json::json!(1e-3));
+                v["particles"]["r"]
+                    .as_array_mut()
+                    .unwrap()
+                    .push(serde_json::json!(1e-3));
             }),
             edit(&|v| v["particles"]["inv_m"][3] = serde_json::json!(-1.0)),
             edit(&|v| v["cell"]["h"] = serde_json::json!([0.0, 0.0, 0.0, 0.0])),

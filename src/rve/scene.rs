@@ -290,7 +290,7 @@ impl RveScene {
                 p.count, l.max_particles
             )));
         }
-        if !(l.max_radius_ratio >= 1.0) {
+        if l.max_radius_ratio.is_nan() || l.max_radius_ratio < 1.0 {
             return Err(GmError::scene(format!(
                 "rve.limits.max_radius_ratio = {} must be >= 1",
                 l.max_radius_ratio
@@ -307,7 +307,7 @@ impl RveScene {
             )));
         }
         let work = p.count as f64 * self.packing.max_steps as f64;
-        if !(l.max_packing_work > 0.0) || work > l.max_packing_work {
+        if l.max_packing_work.is_nan() || l.max_packing_work <= 0.0 || work > l.max_packing_work {
             return Err(GmError::scene(format!(
                 "packing work rve.particles.count × rve.packing.max_steps = {} × {} = {work:.4e} disc-steps is above \
                  the limit {:.4e}; lower rve.packing.max_steps or raise rve.limits.max_packing_work",
