@@ -54,6 +54,12 @@ fn fuzz_call_sequences_fixed_seed() {
     );
 }
 
+#[test]
+fn fuzz_umat_shim_fixed_seed() {
+    let s = run("umat", 20263, 5000);
+    assert!(s.by_status[0] > 1000 && s.umat_refused > 500, "{s:?}");
+}
+
 /// The driver's byte source and so every run are deterministic (a failure replays from its seed).
 #[test]
 fn fuzz_driver_is_deterministic() {

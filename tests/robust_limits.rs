@@ -338,3 +338,21 @@ fn increment_too_large_is_its_own_retryable_status() {
     let name = unsafe { std::ffi::CStr::from_ptr(gm_status_name(GM_ERR_INCREMENT_TOO_LARGE)) };
     assert_eq!(name, raw);
 }
+
+/// Found by the `umat` fuzz target: with E = 1e300 an update's stress (~1e297) is finite but
+/// the state variable q = sqrt(3 J2) overflows to inf; gm_update returned GM_OK and the UMAT
+/// wrote inf into STATEV. Now the update is refused as retryable (a smaller increment gives a
+/// finite q) and nothing is written.
+#[test]
+fn state_overflow_with_a_huge_young_modulus_is_refused_not_returned_as_inf() {
+    let m =
+        CModel::new("[law]\nkind = \"linear_elastic\"\nyoung = 1e300\npoisson = 0.3\n").unwrap();
+    let mut p = m.point(0).unwrap();
+    let e = p.update(&[1e-6, -5e-3, -7e-4]).unwrap_err();
+    assert_eq!(e.kind, ErrorKind::RveFailure, "{e}");
+    assert!(e.message.contains("non-finite state"), "{}", e.message);
+    assert_eq!(gm_status_is_retryable(status_of(e.kind)), 1);
+    // A small enough increment is fine.
+    let r = p.update(&[1e-160, -5e-160, 0.0]).unwrap();
+    assert!(r.stress.iter().all(|x| x.is_finite()));
+}

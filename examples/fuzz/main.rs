@@ -7,6 +7,8 @@
 //!
 //! TARGET is `scene`, `load`, `sequence` or `all`. Prints the executions, the calls by returned
 //! status and the wall time; exits 1 (printing the input as hex) at the first broken invariant.
+//! Executions run in chunks of 50 000 (chunk c seeded with `SEED * 1000003 + c`), with a
+//! progress line on stderr after each.
 
 mod targets;
 
@@ -37,7 +39,29 @@ fn main() {
     for name in names {
         let t0 = Instant::now();
         let mut stats = targets::Stats::default();
-        let r = targets::run(name, seed, execs, &fx, &mut stats);
+        // Chunks of CHUNK executions, chunk c from seed `seed * 1_000_003 + c`: a progress line
+        // per chunk, so that a run stopped early still reports what it did.
+        const CHUNK: u64 = 50_000;
+        let mut r = Ok(());
+        let mut c = 0;
+        while stats.execs < execs && r.is_ok() {
+            let n = CHUNK.min(execs - stats.execs);
+            r = targets::run(
+                name,
+                seed.wrapping_mul(1_000_003).wrapping_add(c),
+                n,
+                &fx,
+                &mut stats,
+            );
+            c += 1;
+            if stats.execs < execs {
+                eprintln!(
+                    "  {name}: {} executions, {:.0} s, no broken invariant so far",
+                    stats.execs,
+                    t0.elapsed().as_secs_f64()
+                );
+            }
+        }
         let dt = t0.elapsed().as_secs_f64();
         let statuses: Vec<String> = stats
             .by_status

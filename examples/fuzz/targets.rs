@@ -17,6 +17,7 @@
 #![allow(dead_code)]
 
 use arbitrary::Unstructured;
+use grainmat::capi::umat::{gm_umat, gm_umat_reset};
 use grainmat::capi::*;
 use std::ffi::{c_char, CString};
 
@@ -257,6 +258,8 @@ pub struct Stats {
     pub by_status: [u64; 12],
     /// Scene target: texts only validated (their packing would be too long).
     pub validated_only: u64,
+    /// UMAT target: calls refused (PNEWDT cut, outputs untouched).
+    pub umat_refused: u64,
 }
 
 impl Stats {
@@ -894,6 +897,162 @@ fn batch(u: &mut Unstructured, stats: &mut Stats, pts: &[*mut gm_point]) -> R<()
     Ok(())
 }
 
+/// Target 4: the Abaqus UMAT shim (`gm_umat`) with random argument sets: NTENS (valid or
+/// not), NSTATV, NPROPS and PROPS (plausible and hostile), hostile DSTRAN (in and out of plane),
+/// TIME/KSTEP/KINC sequences that commit, retry or go back, a few CMNAME/NOEL/NPT keys, and now
+/// and then `gm_umat_reset`. Invariants: a call either writes finite STRESS/DDSDDE/STATEV and
+/// keeps PNEWDT in (0, 1], or leaves every output untouched and sets PNEWDT <= 0.25; never a
+/// caught panic.
+pub fn umat(stats: &mut Stats, data: &[u8]) -> R<()> {
+    use std::ffi::c_int;
+    let mut u = Unstructured::new(data);
+    if u.ratio(1, 64).unwrap_or(false) {
+        gm_umat_reset();
+    }
+    let calls = u.int_in_range(1..=6u8).unwrap_or(1);
+    for _ in 0..calls {
+        if u.is_empty() {
+            break;
+        }
+        let nt: c_int = *u.choose(&[4, 4, 4, 6, 6, 3, 0, -1, 7]).unwrap_or(&4);
+        let nsv: c_int = *u.choose(&[0, 3, 20, 24, -1]).unwrap_or(&0);
+        let np: c_int = *u.choose(&[2, 2, 5, 6, 6, 0, 1, 3, -2]).unwrap_or(&2);
+        let pick = |u: &mut Unstructured, good: f64, bad: &[f64]| {
+            if u.ratio(7, 8).unwrap_or(true) {
+                good
+            } else {
+                *u.choose(bad).unwrap_or(&good)
+            }
+        };
+        let hostile_p = [0.0, -1.0, f64::NAN, f64::INFINITY, 1e300, 5e-324, 90.0];
+        let props = [
+            pick(&mut u, 1e8, &hostile_p),
+            pick(&mut u, 0.3, &[0.5, -1.0, f64::NAN, 0.49999]),
+            pick(&mut u, 30.0, &hostile_p),
+            pick(&mut u, 10.0, &hostile_p),
+            pick(&mut u, 1e4, &hostile_p),
+            pick(&mut u, 1e6, &hostile_p),
+        ];
+        let mut dstran = [0.0f64; 6];
+        dstran[0] = hostile(&mut u) * 0.1;
+        dstran[1] = hostile(&mut u) * 0.1;
+        dstran[3] = hostile(&mut u) * 0.1;
+        if u.ratio(1, 8).unwrap_or(false) {
+            dstran[2] = hostile(&mut u);
+        }
+        let time = [0.0, u.int_in_range(0..=20u8).unwrap_or(0) as f64 * 0.1];
+        let (kstep, kinc): (c_int, c_int) = (
+            u.int_in_range(1..=2).unwrap_or(1),
+            u.int_in_range(1..=8).unwrap_or(1),
+        );
+        let (noel, npt): (c_int, c_int) = (
+            u.int_in_range(1..=3).unwrap_or(1),
+            u.int_in_range(1..=4).unwrap_or(1),
+        );
+        let cmname: &[u8] = u
+            .choose(&[&b"GRAIN"[..], &b"MAT2    "[..], &b""[..], &b"M\0X"[..]])
+            .unwrap_or(&&b"GRAIN"[..]);
+        let n = 6usize;
+        let mut stress = [-1e5f64, -1e5, -1e5, 0.0, 0.0, 0.0];
+        let stress0 = stress;
+        let mut ddsdde = [sentinel(); 36];
+        let mut statev = [sentinel(); 24];
+        let mut pnewdt = 1.0f64;
+        let (dtime, temp, dtemp, celent) = (0.1f64, 0.0f64, 0.0f64, 1.0f64);
+        let (ndi, nshr, layer, kspt) = (3 as c_int, 1 as c_int, 1 as c_int, 1 as c_int);
+        let mut sse = 0.0f64;
+        let (mut spd, mut scd, mut rpl) = (0.0f64, 0.0f64, 0.0f64);
+        let mut ddsddt = [0.0f64; 6];
+        let mut drplde = [0.0f64; 6];
+        let mut drpldt = 0.0f64;
+        let stran = [0.0f64; 6];
+        let predef = [0.0f64; 1];
+        let dpred = [0.0f64; 1];
+        let coords = [0.0f64; 3];
+        let drot = [1.0f64, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
+        let dfgrd = drot;
+        // SAFETY: every array is at least as long as the largest NTENS/NSTATV/NPROPS that a
+        // valid call can announce (6, 24, 6); invalid counts are refused before any access.
+        unsafe {
+            gm_umat(
+                stress.as_mut_ptr(),
+                statev.as_mut_ptr(),
+                ddsdde.as_mut_ptr(),
+                &mut sse,
+                &mut spd,
+                &mut scd,
+                &mut rpl,
+                ddsddt.as_mut_ptr(),
+                drplde.as_mut_ptr(),
+                &mut drpldt,
+                stran.as_ptr(),
+                dstran.as_ptr(),
+                time.as_ptr(),
+                &dtime,
+                &temp,
+                &dtemp,
+                predef.as_ptr(),
+                dpred.as_ptr(),
+                cmname.as_ptr().cast(),
+                &ndi,
+                &nshr,
+                &nt,
+                &nsv,
+                props.as_ptr(),
+                &np,
+                coords.as_ptr(),
+                drot.as_ptr(),
+                &mut pnewdt,
+                &celent,
+                dfgrd.as_ptr(),
+                dfgrd.as_ptr(),
+                &noel,
+                &npt,
+                &layer,
+                &kspt,
+                &kstep,
+                &kinc,
+                cmname.len(),
+            )
+        };
+        let _ = n;
+        if untouched(&ddsdde) {
+            stats.umat_refused += 1;
+            if safe::last_error().contains("caught panic") {
+                return Err(format!("gm_umat: {}", safe::last_error()));
+            }
+            let st_same = stress
+                .iter()
+                .zip(&stress0)
+                .all(|(a, b)| a.to_bits() == b.to_bits());
+            if !(st_same && untouched(&statev) && pnewdt <= 0.25) {
+                return Err(format!(
+                    "gm_umat refused (PNEWDT {pnewdt}) but wrote outputs or kept PNEWDT"
+                ));
+            }
+        } else {
+            stats.count(GM_OK);
+            let ntu = nt as usize;
+            let k = (nsv.max(0) as usize).min(24);
+            if !(stress[..ntu].iter().all(|x| x.is_finite())
+                && ddsdde[..ntu * ntu].iter().all(|x| x.is_finite())
+                && untouched(&ddsdde[ntu * ntu..])
+                && statev[..k]
+                    .iter()
+                    .all(|x| x.is_finite() || x.to_bits() == SENTINEL)
+                && untouched(&statev[k..])
+                && pnewdt > 0.0
+                && pnewdt <= 1.0)
+            {
+                return Err(format!(
+                    "gm_umat wrote non-finite outputs or out of bounds (NTENS {nt}, NSTATV {nsv}, NPROPS {np}, PNEWDT {pnewdt}): props {props:?} dstran {dstran:?} stress {stress:?} ddsdde {ddsdde:?} statev {statev:?}"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Seeded byte source of the driver (SplitMix64).
 pub struct Rng(u64);
 
@@ -920,7 +1079,7 @@ impl Rng {
 }
 
 /// The targets by name.
-pub const TARGETS: [&str; 3] = ["scene", "load", "sequence"];
+pub const TARGETS: [&str; 4] = ["scene", "load", "sequence", "umat"];
 
 /// Run `execs` executions of `target` from `seed`; stop at the first broken invariant, which is
 /// returned with the input that broke it.
@@ -940,6 +1099,7 @@ pub fn run(
             "scene" => scene(stats, &data),
             "load" => load(fx, stats, &data),
             "sequence" => sequence(fx, stats, &data),
+            "umat" => umat(stats, &data),
             other => panic!("unknown target {other}"),
         };
         if let Err(e) = r {
