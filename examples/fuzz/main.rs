@@ -85,6 +85,8 @@ fn main() {
                     "; {} scenes only validated (packing too long)",
                     stats.validated_only
                 )
+            } else if stats.umat_refused > 0 {
+                format!("; {} UMAT calls refused", stats.umat_refused)
             } else {
                 String::new()
             }
