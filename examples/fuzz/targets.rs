@@ -1012,7 +1012,7 @@ pub fn umat(stats: &mut Stats, data: &[u8]) -> R<()> {
                 &kspt,
                 &kstep,
                 &kinc,
-                cmname.len(),
+                cmname.len() as std::ffi::c_int,
             )
         };
         let _ = n;

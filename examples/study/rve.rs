@@ -98,6 +98,7 @@ pub fn element_biaxial(
     let test = ElementTest::Biaxial {
         axial_strain,
         confining: CONFINING,
+        shear: Default::default(),
     };
     run_element_test(a, &test, rate, record_every, &mut |_, _| {})
 }
