@@ -18,7 +18,8 @@
 //!   every law, and without influence on a plane-strain solution (those strains are constrained).
 //! - STATEV(1..min(NSTATV, count)) ← the point state in `gm_state_names` order (p, q, eps_v, ...).
 //! - PNEWDT: when the law asks for a smaller step (`step_ratio < 1`) or on any error (ratio 0.25,
-//!   outputs untouched, message on stderr and in `gm_last_error`), with `r = clamp(0.9·ratio,
+//!   outputs untouched, message on stderr with the status name and whether a smaller increment can
+//!   help — `gm_status_is_retryable` —, and in `gm_last_error`), with `r = clamp(0.9·ratio,
 //!   0.01, 0.9)`: PNEWDT ← r if PNEWDT ≤ 0 on entry (CalculiX passes −1: any positive value asks
 //!   for a retry with DTIME·PNEWDT), else min(PNEWDT, r) (Abaqus passes a large value; another
 //!   point may have lowered it). Left untouched otherwise.
@@ -407,8 +408,18 @@ pub unsafe extern "C" fn gm_umat(
         // SAFETY: buf is our own 512-byte buffer.
         let n = unsafe { super::gm_last_error(buf.as_mut_ptr().cast(), buf.len()) };
         buf.truncate(n.min(512).saturating_sub(1));
+        let (name, retry) = super::status_info(status).map_or(("GM_UNKNOWN_STATUS", false), |s| {
+            (s.name.to_str().unwrap_or("?"), s.retryable)
+        });
+        // A Fortran host has no other channel than PNEWDT: every error asks for a cut-back, and
+        // one that a smaller increment cannot cure ends at the host's minimum increment.
         eprintln!(
-            "grainmat UMAT: status {status}: {}",
+            "grainmat UMAT: {name} ({status}{}): {}",
+            if retry {
+                ", a smaller increment may help"
+            } else {
+                ", a smaller increment cannot help"
+            },
             String::from_utf8_lossy(&buf)
         );
         if !pnewdt.is_null() {
