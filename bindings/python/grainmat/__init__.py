@@ -8,7 +8,10 @@ The shared library is found via the environment variable ``GRAINMAT_LIB`` (path 
 ``libgrainmat.so``) or else ``target/release/libgrainmat.so`` of the repository holding this file.
 
 Threads: a :class:`Model` may be shared by threads; a :class:`Point` is used by one thread at a
-time. Every failing call raises :class:`GrainmatError` carrying the status and message.
+time. Every failing call raises :class:`GrainmatError` carrying the status and message; the
+message of the calling thread's last failure is also :func:`last_error`. A status code this
+binding does not know (a newer library) still raises, named by the library's ``gm_status_name``
+when it has one, else ``GM_STATUS_<code>``.
 """
 
 import ctypes as _c
@@ -19,10 +22,13 @@ from pathlib import Path as _Path
 import numpy as _np
 
 __all__ = [
-    "GrainmatError", "Model", "Point", "abi_version", "version", "library_path", "critical_band",
+    "GrainmatError", "Model", "Point", "BatchResult", "abi_version", "version", "library_path",
+    "critical_band", "last_error", "status_name",
     "TANGENT_ELASTIC", "TANGENT_CONSISTENT", "TANGENT_SECANT", "STATUS_NAMES",
 ]
 
+# The one status table of the binding (include/grainmat.h's GM_* codes). Codes added later by the
+# library are named by its gm_status_name (if exported) through status_name().
 STATUS_NAMES = {
     0: "GM_OK", 1: "GM_ERR_NULL_ARGUMENT", 2: "GM_ERR_INVALID_SCENE", 3: "GM_ERR_INVALID_INPUT",
     4: "GM_ERR_RVE_FAILURE", 5: "GM_ERR_BUFFER_TOO_SMALL", 6: "GM_ERR_VERSION_MISMATCH",
@@ -39,7 +45,7 @@ class GrainmatError(Exception):
 
     def __init__(self, status, message):
         self.status = int(status)
-        self.name = STATUS_NAMES.get(self.status, "GM_ERR_?")
+        self.name = status_name(self.status)
         self.message = message
         super().__init__(f"{self.name} ({self.status}): {message}")
 
@@ -94,17 +100,39 @@ def _load():
         f = getattr(lib, name)
         f.restype = res
         f.argtypes = args
+    # optional (newer libraries): const char *gm_status_name(gm_status)
+    if hasattr(lib, "gm_status_name"):
+        lib.gm_status_name.restype = _c.c_char_p
+        lib.gm_status_name.argtypes = [_ST]
     return lib
 
 
 _lib = _load()
 
 
-def _last_error():
+def status_name(status):
+    """Name of a ``gm_status`` code: the library's own ``gm_status_name`` when it exports one,
+    else this binding's table, else ``GM_STATUS_<code>`` (never raises)."""
+    status = int(status)
+    f = getattr(_lib, "gm_status_name", None) if _lib is not None else None
+    if f is not None and 0 <= status < 2**32:
+        name = f(status)
+        if name:
+            name = name.decode("utf-8", "replace")
+            if name and "unknown" not in name.lower():
+                return name
+    return STATUS_NAMES.get(status, f"GM_STATUS_{status}")
+
+
+def last_error():
+    """Message of the last failed grainmat call on this thread ("" if none)."""
     n = _lib.gm_last_error(None, 0)
     buf = _c.create_string_buffer(n)
     _lib.gm_last_error(buf, n)
     return buf.value.decode("utf-8", "replace")
+
+
+_last_error = last_error  # the former private name
 
 
 def _check(status):
@@ -151,6 +179,34 @@ def _tangent_code(tangent):
             raise ValueError(f"tangent must be one of {sorted(_TANGENTS)}, got {tangent!r}")
         return _TANGENTS[tangent]
     return int(tangent)
+
+
+_NOT_WRITTEN = 0xFFFFFFFF
+
+
+class BatchResult(tuple):
+    """Result of :meth:`Model.update_batch`: unpacks as ``(stress, tangent, step_ratio, each)``;
+    ``status`` is the call's overall ``gm_status`` (``OK`` = 0 only if every point succeeded,
+    else the first failing point's), ``message`` its ``gm_last_error`` text, ``ok`` a bool."""
+
+    def __new__(cls, stress, tangent, step_ratio, each, status, message):
+        self = super().__new__(cls, (stress, tangent, step_ratio, each))
+        self.stress, self.tangent, self.step_ratio, self.each = stress, tangent, step_ratio, each
+        self.status = int(status)
+        self.message = message
+        return self
+
+    @property
+    def ok(self):
+        return self.status == 0
+
+    @property
+    def name(self):
+        return status_name(self.status)
+
+    def raise_if_failed(self):
+        if self.status != 0:
+            raise GrainmatError(self.status, self.message)
 
 
 class Model:
@@ -201,22 +257,38 @@ class Model:
         return arr
 
     def update_batch(self, points, dstrain, raise_on_error=True):
-        """Update distinct points in parallel (the pool of the first point's model).
+        """Update distinct points in parallel (the pool of the first point's model), one
+        ``gm_update_batch`` call.
 
-        ``dstrain``: (n, 3) total increments. Returns ``(stress (n,3), tangent (n,3,3),
-        step_ratio (n,), status (n,))``; rows of failed points are NaN. With ``raise_on_error``
-        the first failure raises :class:`GrainmatError` (after all points were processed)."""
+        ``dstrain``: (n, 3) total increments. Returns a :class:`BatchResult`, which unpacks as
+        ``(stress (n,3), tangent (n,3,3), step_ratio (n,), each (n,))`` and also carries the
+        call's overall ``status`` and ``message``; rows of failed points are NaN.
+
+        With ``raise_on_error`` (default) any failure raises :class:`GrainmatError` (after all
+        points were processed). With ``raise_on_error=False`` failures of single points are
+        reported in ``each`` and ``status``/``message`` instead; a refused call (NULL or
+        repeated points: nothing was computed, no per-point status exists) raises anyway."""
         n = len(points)
-        de = _np.ascontiguousarray(dstrain, dtype=_np.float64).reshape(n, 3)
+        de = _np.ascontiguousarray(dstrain, dtype=_np.float64)
+        if de.size != 3 * n:
+            raise ValueError(f"dstrain must have shape ({n}, 3), got {de.shape}")
+        de = de.reshape(n, 3)
         s = _np.full((n, 3), _np.nan)
         t = _np.full((n, 3, 3), _np.nan)
         r = _np.full(n, _np.nan)
-        each = _np.zeros(n, dtype=_np.uint32)
+        each = _np.full(n, _NOT_WRITTEN, dtype=_np.uint32)
         st = _lib.gm_update_batch(self._handles(points), n, _dptr(de), _dptr(s), _dptr(t), _dptr(r),
                                   each.ctypes.data_as(_c.POINTER(_ST)))
-        if st != 0 and raise_on_error:
-            raise GrainmatError(st, _last_error())
-        return s, t, r, each
+        msg = last_error() if st != 0 else ""
+        if st != 0 and (raise_on_error or n == 0 or bool(_np.all(each == _NOT_WRITTEN))):
+            raise GrainmatError(st, msg)
+        if st == 0 and bool(_np.any(each != 0)):
+            # the library said OK but a point did not: never hand that out as a success
+            k = int(_np.flatnonzero(each != 0)[0])
+            raise GrainmatError(int(each[k]) if each[k] != _NOT_WRITTEN else ERR_INTERNAL,
+                                f"gm_update_batch returned GM_OK but point {k} has status "
+                                f"{int(each[k])}")
+        return BatchResult(s, t, r, each, st, msg)
 
     def commit_batch(self, points):
         _check(_lib.gm_commit_batch(self._handles(points), len(points)))

@@ -198,3 +198,59 @@ class DemRve(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class BatchStatus(unittest.TestCase):
+    """update_batch(raise_on_error=False) must never turn an error into a silent success."""
+
+    def test_repeated_point_is_refused_even_without_raise(self):
+        m = gm.Model(DP)
+        p = m.point(0)
+        q = m.point(1)
+        s0 = p.stress().copy()
+        for raise_on_error in (True, False):
+            with self.assertRaises(gm.GrainmatError) as cm:
+                m.update_batch([p, p], np.zeros((2, 3)), raise_on_error=raise_on_error)
+            self.assertNotEqual(cm.exception.status, gm.OK)
+            self.assertTrue(cm.exception.message)
+            self.assertEqual(cm.exception.message, gm.last_error())
+        # state untouched: the points still update from their committed state
+        self.assertEqual(p.stress().tobytes(), s0.tobytes())
+        s, _, _ = q.update([1e-4, 0, 0])
+        s2, _, _, each = m.update_batch([p], [[1e-4, 0, 0]])
+        self.assertEqual(s2[0].tobytes(), s.tobytes())
+        self.assertEqual(each.tolist(), [0])
+
+    def test_point_failure_carries_overall_status_and_message(self):
+        m = gm.Model(DP)
+        pts = [m.point(k) for k in range(4)]
+        de = np.full((4, 3), 1e-5)
+        de[2, 1] = np.inf
+        res = m.update_batch(pts, de, raise_on_error=False)
+        self.assertFalse(res.ok)
+        self.assertEqual(res.status, gm.ERR_INVALID_INPUT)
+        self.assertEqual(res.name, "GM_ERR_INVALID_INPUT")
+        self.assertTrue(res.message)
+        self.assertEqual(res.message, gm.last_error())
+        self.assertEqual(res.each.tolist(), [0, 0, gm.ERR_INVALID_INPUT, 0])
+        self.assertTrue(np.isnan(res.stress[2]).all())
+        with self.assertRaises(gm.GrainmatError) as cm:
+            res.raise_if_failed()
+        self.assertEqual(cm.exception.status, gm.ERR_INVALID_INPUT)
+        ok = m.update_batch(pts, np.full((4, 3), 1e-5), raise_on_error=False)
+        self.assertTrue(ok.ok)
+        self.assertEqual(ok.message, "")
+        m.revert_batch(pts)
+
+    def test_unknown_status_still_raises_with_code_and_message(self):
+        e = gm.GrainmatError(4242, "from a newer library")
+        self.assertEqual(e.status, 4242)
+        self.assertEqual(e.name, "GM_STATUS_4242")
+        self.assertIn("4242", str(e))
+        self.assertIn("from a newer library", str(e))
+        # every known code has one name, from the one table (or the library's gm_status_name)
+        for code, name in gm.STATUS_NAMES.items():
+            self.assertEqual(gm.status_name(code), name)
+        with self.assertRaises(gm.GrainmatError) as cm:
+            gm._check(4242)
+        self.assertEqual(cm.exception.status, 4242)
