@@ -475,3 +475,39 @@ fn fenicsx_refuses_unimplemented_scene_keys() {
         );
     }
 }
+
+/// `points = "seeded"` (each Gauss point packs its own RVE from seed + point id) under
+/// `mpiexec -n 2`: the point ids come from the structured element and the Gauss point, not from
+/// the partition, so the initial per-point stresses equal the Rust host's bit for bit. After the
+/// first increment the heterogeneous packings amplify the solvers' last-bit differences of Δε
+/// more than identical RVEs do (a contact that slides or not on a last-bit change): measured
+/// 1.2e-6 relative, with the same iteration and DEM step counts; bound 1e-5.
+#[test]
+fn fenicsx_seeded_points_under_mpi_match_the_rust_host_point_by_point() {
+    let Some(v) = venv() else { return };
+    let text = set(&preset("quick"), "points", "\"seeded\"");
+    let text = set(&text, "axial_strain", "0.001");
+    let rs0 = rust(&text, "fx-seeded-0", Some(0));
+    let rs1 = rust(&text, "fx-seeded-1", None);
+    let par = run_fenicsx(&v, "seeded-2", &text, 2, false);
+    let s0 = history(&par, 0);
+    for (k, (a, b)) in rs0.state.stress.iter().zip(&s0).enumerate() {
+        for i in 0..3 {
+            assert_eq!(
+                a[i].to_bits(),
+                b[i].to_bits(),
+                "point {k}: initial stress {a:?} vs {b:?}"
+            );
+        }
+    }
+    // the packings do differ from point to point (else ids would not matter)
+    assert!(rs0.state.stress.iter().any(|s| s != &rs0.state.stress[0]));
+    let d1 = max_rel(&rs1.state.stress, &history(&par, 1));
+    assert!(d1 < 1e-5, "seeded, increment 1, 2 ranks vs Rust: {d1:e}");
+    assert_eq!(
+        rs1.rows[1].iterations.to_string(),
+        par.curve[1]["iterations"]
+    );
+    assert_eq!(rs1.rows[1].dem_steps, f(&par.curve[1], "dem_steps"));
+    eprintln!("seeded quick, 2 ranks vs Rust: initial stresses bitwise, increment 1 {d1:.1e}");
+}

@@ -68,7 +68,7 @@ def read_scene(text):
         for k in given:
             if k not in keys:
                 raise SceneError(f"{sec}.{k}: not implemented by the DOLFINx host "
-                                 f"(it implements {sec}.{{{', '.join(keys)}}})")
+                                 f"(it knows {sec}.{{{', '.join(keys)}}})")
         out = {}
         for k, d in keys.items():
             v = given.get(k, d)
@@ -130,7 +130,11 @@ def rust_3e(x):
 
 
 def rust_nan(x):
-    return "NaN" if math.isnan(x) else repr(float(x))
+    """Rust's `{}` of an f64 (no ".0" on whole numbers)."""
+    if math.isnan(x):
+        return "NaN"
+    s = repr(float(x))
+    return s[:-2] if s.endswith(".0") else s
 
 
 CSV_HEADER = ("increment,axial_strain,deviatoric_stress_Pa,mean_stress_Pa,volumetric_strain,"
@@ -284,6 +288,7 @@ def main(argv=None):
             seen.add(g)
         if len(seen) != 4:
             raise RuntimeError(f"cell {c}: quadrature points do not map onto 2x2 Gauss points")
+    orders = sorted(set().union(*comm.allgather({tuple(int(q) for q in p_) for p_ in perm})))
     gid = (4 * elem[:, None] + np.arange(4)[None, :]).reshape(-1)  # the Rust host's point ids
     xgp = np.take_along_axis(xq, perm[:, :, None], axis=1).reshape(-1, 2)
     wgp = np.take_along_axis(detj_expr.eval(msh, cells).reshape(ncell, nq) * qw[None, :],
@@ -853,6 +858,8 @@ def main(argv=None):
         else None,
         "ellipticity_probe_s": timers_max.get("ellipticity_probe_s", 0.0),
         "ranks": size, "threads_per_rank": threads,
+        # the distinct orders of a cell's quadrature points met (DOLFINx point of Rust GP 0..3)
+        "quadrature_point_orders": [list(o_) for o_ in orders],
         "setup_s": setup_s, "loop_s": loop_s,
         "assembly_s": timers_max["assembly_s"], "solve_s": timers_max["solve_s"],
     }
