@@ -98,6 +98,17 @@ fn f(row: &HashMap<String, String>, k: &str) -> f64 {
 
 /// Run the DOLFINx host on a scene text (`ranks` MPI processes) and read its outputs.
 fn run_fenicsx(venv: &std::path::Path, tag: &str, text: &str, ranks: usize, fields: bool) -> FxRun {
+    run_fenicsx_with(venv, tag, text, ranks, fields, &[])
+}
+
+fn run_fenicsx_with(
+    venv: &std::path::Path,
+    tag: &str,
+    text: &str,
+    ranks: usize,
+    fields: bool,
+    extra: &[&str],
+) -> FxRun {
     let dir = std::env::temp_dir().join(format!("grainmat-fenicsx-{}-{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
@@ -121,6 +132,7 @@ fn run_fenicsx(venv: &std::path::Path, tag: &str, text: &str, ranks: usize, fiel
     if !fields {
         cmd.arg("--no-output-fields");
     }
+    cmd.args(extra);
     let o = cmd
         .env("GRAINMAT_LIB", lib_path())
         .env_remove("GM_NUM_THREADS")
@@ -211,8 +223,26 @@ fn fenicsx_linear_elastic_rough_platens_matches_the_rust_host() {
     let Some(v) = venv() else { return };
     let text = set(&preset("elastic"), "platens", "\"rough\"");
     let rs = rust(&text, "fx-elastic-rough", None);
-    let fx = run_fenicsx(&v, "elastic-rough", &text, 1, false);
-    let sc = scene::Scene::from_toml(&text).unwrap();
+    // create_rectangle's mesh (one quadrature order for all cells), then the same grid with every
+    // other cell's vertex list turned by a quarter (several orders: the mapping must hold)
+    for (tag, extra) in [
+        ("elastic-rough", &[][..]),
+        ("elastic-rough-rot", &["--rotated-cells"][..]),
+    ] {
+        let fx = run_fenicsx_with(&v, tag, &text, 1, false, extra);
+        let orders = fx.summary["quadrature_point_orders"]
+            .as_array()
+            .unwrap()
+            .len();
+        if !extra.is_empty() {
+            assert!(orders >= 2, "{tag}: {orders} quadrature orders");
+        }
+        compare_elastic(&text, &rs, &fx, tag, orders);
+    }
+}
+
+fn compare_elastic(text: &str, rs: &run::RunResult, fx: &FxRun, tag: &str, orders: usize) {
+    let sc = scene::Scene::from_toml(text).unwrap();
     let mesh = mesh::Mesh::new(sc.mesh.nx, sc.mesh.ny, sc.mesh.width, sc.mesh.height);
     // Gauss-point positions and ids
     let gp = read_csv(&fx.out.join("gauss_points.csv"));
@@ -229,7 +259,7 @@ fn fenicsx_linear_elastic_rough_platens_matches_the_rust_host() {
             let k = 4 * e + g;
             assert!(
                 (xy[k][0] - x).abs() < 1e-14 && (xy[k][1] - y).abs() < 1e-14,
-                "point {k}: DOLFINx at {:?}, Rust host at ({x}, {y})",
+                "{tag}: point {k}: DOLFINx at {:?}, Rust host at ({x}, {y})",
                 xy[k]
             );
         }
@@ -244,10 +274,7 @@ fn fenicsx_linear_elastic_rough_platens_matches_the_rust_host() {
     assert!(hi - lo > 0.05 * hi.abs(), "rough platens: σyy {lo}..{hi}");
     let s_fx = points_of(&gp, &STRESS);
     let ds = max_rel(&rs.state.stress, &s_fx);
-    assert!(
-        ds < 1e-10,
-        "Gauss-point stresses differ by {ds:e} (relative)"
-    );
+    assert!(ds < 1e-10, "{tag}: Gauss-point stresses differ by {ds:e}");
     // nodal displacements
     let nodes = read_csv(&fx.out.join("nodes.csv"));
     assert_eq!(nodes.len(), mesh.n_nodes());
@@ -258,12 +285,15 @@ fn fenicsx_linear_elastic_rough_platens_matches_the_rust_host() {
         du = du.max((f(r, "ux") - rs.state.u[2 * n]).abs());
         du = du.max((f(r, "uy") - rs.state.u[2 * n + 1]).abs());
     }
-    assert!(du / umax < 1e-10, "displacements differ by {:e}", du / umax);
-    eprintln!(
-        "elastic rough: stresses {ds:.1e}, displacements {:.1e}",
+    assert!(
+        du / umax < 1e-10,
+        "{tag}: displacements differ by {:e}",
         du / umax
     );
-    done(&[]);
+    eprintln!(
+        "{tag}: stresses {ds:.1e}, displacements {:.1e}, {orders} quadrature orders",
+        du / umax
+    );
 }
 
 /// drucker_prager, consistent tangent: the same load curve to 1e-8 and the same Newton

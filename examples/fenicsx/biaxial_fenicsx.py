@@ -173,6 +173,9 @@ def main(argv=None):
     ap.add_argument("--verbose", action="store_true", help="residual per iteration on stderr")
     ap.add_argument("--axial-strain", type=float,
                     help="stop at this axial strain instead of loading.axial_strain")
+    ap.add_argument("--rotated-cells", action="store_true",
+                    help="same mesh, but the vertex lists of cells (i + j) odd rotated by a "
+                         "quarter turn (tests the quadrature-point mapping by position)")
     ap.add_argument("--no-output-fields", action="store_true",
                     help="skip the XDMF series and the PNG (tests)")
     args = ap.parse_args(argv)
@@ -192,8 +195,7 @@ def main(argv=None):
 
     # Each rank's batch pool gets its share of the node's cores (never oversubscribe).
     node = comm.Split_type(MPI.COMM_TYPE_SHARED)
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    cores = os.cpu_count() or cores
+    cores = os.cpu_count() or 1  # the node's cores (a rank's affinity may already be one core)
     if int(mat_scene.get("threads", 0) or 0) > 0:
         threads = int(mat_scene["threads"])
     elif os.environ.get("GM_NUM_THREADS"):
@@ -230,8 +232,26 @@ def main(argv=None):
 
     # --- mesh, spaces, forms -------------------------------------------------------------------
     t_setup = time.perf_counter()
-    msh = dmesh.create_rectangle(comm, [np.array([0.0, 0.0]), np.array([W, H])], [nx, ny],
-                                 cell_type=dmesh.CellType.quadrilateral)
+    if args.rotated_cells:
+        # the same grid given cell by cell; DOLFINx's quadrilateral vertex order is the tensor
+        # product one (v0 v1 / v2 v3), a quarter turn is (v1 v3 v0 v2)
+        if rank == 0:
+            jj, ii = np.meshgrid(np.arange(ny + 1), np.arange(nx + 1), indexing="ij")
+            xg = np.stack([ii.ravel() * W / nx, jj.ravel() * H / ny], axis=1)
+            cl = []
+            for j in range(ny):
+                for i in range(nx):
+                    n0 = j * (nx + 1) + i
+                    c = [n0, n0 + 1, n0 + nx + 1, n0 + nx + 2]
+                    cl.append([c[1], c[3], c[0], c[2]] if (i + j) % 2 else c)
+            cl = np.array(cl, dtype=np.int64)
+        else:
+            xg, cl = np.zeros((0, 2)), np.zeros((0, 4), dtype=np.int64)
+        cel = ufl.Mesh(basix.ufl.element("Lagrange", "quadrilateral", 1, shape=(2,)))
+        msh = dmesh.create_mesh(comm, cl, cel, xg)
+    else:
+        msh = dmesh.create_rectangle(comm, [np.array([0.0, 0.0]), np.array([W, H])], [nx, ny],
+                                     cell_type=dmesh.CellType.quadrilateral)
     tdim = msh.topology.dim
     ncell = msh.topology.index_map(tdim).size_local
     V = fem.functionspace(msh, ("Lagrange", 1, (2,)))
