@@ -58,7 +58,7 @@ fn python_binding_unittests() {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0);
     assert!(
-        ran >= 8 && stderr.contains("\nOK"),
-        "expected >= 8 Python tests to pass:\n{stderr}"
+        ran >= 12 && stderr.contains("\nOK"),
+        "expected >= 12 Python tests to pass:\n{stderr}"
     );
 }
