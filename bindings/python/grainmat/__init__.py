@@ -24,7 +24,8 @@ import numpy as _np
 __all__ = [
     "GrainmatError", "Model", "Point", "BatchResult", "abi_version", "version", "library_path",
     "critical_band", "last_error", "status_name",
-    "TANGENT_ELASTIC", "TANGENT_CONSISTENT", "TANGENT_SECANT", "STATUS_NAMES",
+    "TANGENT_ELASTIC", "TANGENT_CONSISTENT", "TANGENT_SECANT", "STATUS_NAMES", "RETRYABLE",
+    "is_retryable",
 ]
 
 # The one status table of the binding (include/grainmat.h's GM_* codes). Codes added later by the
@@ -33,7 +34,11 @@ STATUS_NAMES = {
     0: "GM_OK", 1: "GM_ERR_NULL_ARGUMENT", 2: "GM_ERR_INVALID_SCENE", 3: "GM_ERR_INVALID_INPUT",
     4: "GM_ERR_RVE_FAILURE", 5: "GM_ERR_BUFFER_TOO_SMALL", 6: "GM_ERR_VERSION_MISMATCH",
     7: "GM_ERR_CORRUPT_DATA", 8: "GM_ERR_INVALID_STATE", 9: "GM_ERR_IO", 10: "GM_ERR_INTERNAL",
+    11: "GM_ERR_INCREMENT_TOO_LARGE",
 }
+# Statuses a smaller strain increment can cure (gm_status_is_retryable): a host cuts back on
+# these and stops on the others.
+RETRYABLE = frozenset({4, 11})
 for _k, _v in STATUS_NAMES.items():
     globals()[_v[3:] if _v != "GM_OK" else "OK"] = _k
 TANGENT_ELASTIC, TANGENT_CONSISTENT, TANGENT_SECANT = 0, 1, 2
@@ -104,6 +109,9 @@ def _load():
     if hasattr(lib, "gm_status_name"):
         lib.gm_status_name.restype = _c.c_char_p
         lib.gm_status_name.argtypes = [_ST]
+    if hasattr(lib, "gm_status_is_retryable"):
+        lib.gm_status_is_retryable.restype = _c.c_uint32
+        lib.gm_status_is_retryable.argtypes = [_ST]
     return lib
 
 
@@ -122,6 +130,16 @@ def status_name(status):
             if name and "unknown" not in name.lower():
                 return name
     return STATUS_NAMES.get(status, f"GM_STATUS_{status}")
+
+
+def is_retryable(status):
+    """Whether a smaller strain increment can cure a failed call with this status (the library's
+    ``gm_status_is_retryable`` when it exports one, else this binding's table)."""
+    status = int(status)
+    f = getattr(_lib, "gm_status_is_retryable", None) if _lib is not None else None
+    if f is not None and 0 <= status < 2**32:
+        return bool(f(status))
+    return status in RETRYABLE
 
 
 def last_error():

@@ -78,14 +78,23 @@ class Errors(unittest.TestCase):
         s0, _, _ = p.update([-1e-3, 5e-4, 2e-3])
         p.commit()
         saved = p.save()
-        for bad in ([np.nan, 0, 0], [0, np.inf, 0], [0, 0, 5.0]):
+        for bad, status in (([np.nan, 0, 0], gm.ERR_INVALID_INPUT), ([0, np.inf, 0], gm.ERR_INVALID_INPUT),
+                            ([0, 0, 5.0], gm.ERR_INCREMENT_TOO_LARGE)):
             with self.assertRaises(gm.GrainmatError) as cm:
                 p.update(bad)
-            self.assertEqual(cm.exception.status, gm.ERR_INVALID_INPUT)
+            self.assertEqual(cm.exception.status, status)
+            self.assertEqual(gm.is_retryable(status), status == gm.ERR_INCREMENT_TOO_LARGE)
         with self.assertRaises(gm.GrainmatError):
             p.update([0, 0, 0], tangent=9)
         self.assertEqual(p.save(), saved)
         np.testing.assert_array_equal(p.stress(), s0)
+
+    def test_status_table_is_the_librarys(self):
+        lib = gm._lib
+        for code, name in gm.STATUS_NAMES.items():
+            self.assertEqual(lib.gm_status_name(code).decode(), name)
+            self.assertEqual(bool(lib.gm_status_is_retryable(code)), code in gm.RETRYABLE, name)
+        self.assertEqual(lib.gm_status_name(len(gm.STATUS_NAMES)).decode(), "GM_UNKNOWN_STATUS")
 
     def test_corrupt_truncated_and_wrong_law_buffers(self):
         m = gm.Model(DP)
