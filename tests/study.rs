@@ -137,6 +137,11 @@ fn element_metrics_read_a_known_curve() {
         final_q_over_p: 0.3,
         final_volumetric_strain: rows.last().unwrap().eps_v,
         max_contraction: 0.005,
+        final_coordination: 3.0,
+        final_coordination_nonrattler: 3.4,
+        cell_shear: None,
+        max_abs_shear_strain: 0.0,
+        max_abs_shear_stress_ratio: 0.0,
         dem_steps: 600,
         wall_s: 0.0,
     };
