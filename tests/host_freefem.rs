@@ -369,7 +369,7 @@ fn bad_input_is_a_freefem_error_with_grainmat_message() {
         "{nan}"
     );
     let huge = line("CASE huge_increment");
-    assert!(huge.contains("caught=1 status=3"), "{huge}");
+    assert!(huge.contains("caught=1 status=11"), "{huge}");
     assert!(
         huge.contains("point 1") && huge.contains("exceeds the allowed magnitude"),
         "{huge}"

@@ -387,8 +387,8 @@ def main(argv=None):
         bad = [(s, m) for s, m in allst if s != 0]
         if bad:
             s, m = bad[0]
-            raise MatError(s, m, all(b[0] in (gm.ERR_INVALID_INPUT, gm.ERR_RVE_FAILURE)
-                                     for b in bad))
+            # cut back only on what a smaller increment can cure (gm_status_is_retryable)
+            raise MatError(s, m, all(gm.is_retryable(b[0]) for b in bad))
         return res
 
     def timed(key, f, *a):
