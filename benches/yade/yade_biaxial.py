@@ -53,6 +53,12 @@ from yade import (
 )
 import yade.config
 
+import os as _os
+
+# yade -x runs the script with __file__ = the yade binary; sys.argv[0] is the script
+sys.path.insert(0, _os.path.dirname(_os.path.abspath(sys.argv[0])))
+from packing_csv import read_packing  # noqa: E402  (one reader for both YADE scripts)
+
 CSV_HEADER = (
     "step,eps_xx,eps_yy,gamma_xy,sigma_xx,sigma_yy,sigma_xy,p,q,eps_v,void_ratio,"
     "coordination,coordination_nonrattler,unbalanced,kinetic_energy"
@@ -76,28 +82,6 @@ def parse_args(argv):
     ap.add_argument("--verlet-dist", type=float, default=-0.5,
                     help="InsertionSortCollider.verletDist (>0 m, <0 fraction of the smallest radius)")
     return ap.parse_args(argv)
-
-
-def read_packing(path):
-    """(header dict, list of (x, y, r)) of a grainmat packing.csv (as yade_rve.py reads it)."""
-    with open(path) as f:
-        first = f.readline().strip()
-        if not first.startswith("#"):
-            raise SystemExit(f"{path}: first line must be '# cell_x=... cell_y=... thickness=... density=...'")
-        hdr = {}
-        for tok in first[1:].split():
-            k, _, v = tok.partition("=")
-            hdr[k] = float(v)
-        cols = [c.strip() for c in f.readline().strip().split(",")]
-        if cols[:3] != ["x", "y", "r"]:
-            raise SystemExit(f"{path}: second line must be 'x,y,r', got {cols}")
-        discs = []
-        for line in f:
-            line = line.strip()
-            if line:
-                x, y, r = (float(v) for v in line.split(",")[:3])
-                discs.append((x, y, r))
-    return hdr, discs
 
 
 class Rve:

@@ -60,6 +60,12 @@ from yade import (
     utils,
 )
 import yade.config
+
+import os as _os
+
+# yade -x runs the script with __file__ = the yade binary; sys.argv[0] is the script
+sys.path.insert(0, _os.path.dirname(_os.path.abspath(sys.argv[0])))
+from packing_csv import read_packing  # noqa: E402  (one reader for both YADE scripts)
 from yade import timing
 
 # Segments of the timed part, each timed on its own (best_segment_steps_per_s).
@@ -99,34 +105,6 @@ def parse_args(argv):
     ap.add_argument("--profile", type=int, default=0, help="extra steps with O.timingEnabled")
     ap.add_argument("--profile-out", default=None, help="file for yade.timing.stats() output")
     return ap.parse_args(argv)
-
-
-def read_packing(path):
-    """Return (header dict, list of (x, y, r)) from a grainmat packing.csv."""
-    with open(path) as f:
-        first = f.readline().strip()
-        if not first.startswith("#"):
-            raise SystemExit(
-                f"{path}: first line must be '# cell_x=... cell_y=... [cell_xy=... cell_yx=...] thickness=... density=...'"
-            )
-        hdr = {}
-        for tok in first[1:].split():
-            k, _, v = tok.partition("=")
-            hdr[k] = float(v)
-        for key in ("cell_x", "cell_y", "thickness", "density"):
-            if key not in hdr:
-                raise SystemExit(f"{path}: header lacks {key}")
-        cols = [c.strip() for c in f.readline().strip().split(",")]
-        if cols[:3] != ["x", "y", "r"]:
-            raise SystemExit(f"{path}: second line must be 'x,y,r', got {cols}")
-        discs = []
-        for line in f:
-            line = line.strip()
-            if not line:
-                continue
-            x, y, r = (float(v) for v in line.split(",")[:3])
-            discs.append((x, y, r))
-    return hdr, discs
 
 
 def stress_2d(lz, t):
