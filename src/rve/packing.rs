@@ -152,6 +152,23 @@ pub fn consolidate(
     }
 }
 
+/// Dimensionless contact stiffness `κ = Ec·r̄/(p0·t)` above which [`generate`] compacts at a
+/// softer `Ec` first (the paper's Table 1 at 300 kPa: κ ≈ 333).
+///
+/// Why: the compaction servo moves the cell by up to `rve.packing.max_strain_per_step` (1e-4)
+/// per DEM step, and the time step follows `Ec` (`dt ∝ 1/√Ec`), so in units of the contact
+/// strain `1/κ` the servo moves `1e-4·κ` per step: 0.03 at κ = 333, 330 at `Ec = 1e12` Pa.
+/// A jamming packing then overshoots p0 by orders of magnitude within a step, the servo
+/// reopens it into a gas, and the cycle repeats: the packing never settled within 3·10⁶ steps.
+pub const SOFT_PACKING_STIFFNESS: f64 = 1e4;
+
+/// The `Ec` of the soft compaction stage of a scene stiffer than [`SOFT_PACKING_STIFFNESS`],
+/// else `None` (the packing is generated exactly as before).
+pub fn soft_packing_ec(scene: &RveScene) -> Option<f64> {
+    let kappa = 2.0 / scene.overlap_estimate();
+    (kappa > SOFT_PACKING_STIFFNESS).then(|| scene.contact.ec * SOFT_PACKING_STIFFNESS / kappa)
+}
+
 /// Generate a packing from the scene: random gas → compaction with the compaction friction
 /// (and strong damping) to `p0` → working friction and damping → re-equilibrated at `p0`.
 /// The cell's reference is reset so strains are measured from the packed state.
@@ -175,21 +192,32 @@ pub fn generate(
         scene.particles.density,
     )?;
     let p0 = scene.packing.p0;
-    let mut steps = consolidate(
-        &mut a,
-        p0,
-        scene,
-        scene.packing.max_strain_per_step,
-        progress,
-    )?;
+    // Servo rate of the stages at the scene's own stiffness: the compaction's at contacts no
+    // stiffer than SOFT_PACKING_STIFFNESS, scaled down with the stiffness above it.
+    let mut rate = scene.packing.max_strain_per_step;
+    let mut steps = match soft_packing_ec(scene) {
+        None => consolidate(&mut a, p0, scene, rate, progress)?,
+        Some(soft_ec) => {
+            // Very stiff contacts: compact at the softer Ec, where the servo's largest strain
+            // per step is a small part of the contact strain p0·t/(Ec·r̄), then stiffen the
+            // contacts in place and servo back to p0 at a rate scaled by soft/stiff (the same
+            // strain per step relative to the contact strain as the soft stage).
+            a.set_contact(ContactParams {
+                ec: soft_ec,
+                ..a.contact.clone()
+            })?;
+            let mut s = consolidate(&mut a, p0, scene, rate, progress)?;
+            rate *= soft_ec / scene.contact.ec;
+            a.set_contact(ContactParams {
+                ec: scene.contact.ec,
+                ..a.contact.clone()
+            })?;
+            s += consolidate(&mut a, p0, scene, rate, progress)?;
+            s
+        }
+    };
     a.set_contact(scene.contact.clone())?;
-    steps += consolidate(
-        &mut a,
-        p0,
-        scene,
-        0.1 * scene.packing.max_strain_per_step,
-        progress,
-    )?;
+    steps += consolidate(&mut a, p0, scene, 0.1 * rate, progress)?;
     let (s, _) = relax(&mut a, 2000, scene.packing.unbalanced_tolerance)?;
     steps += s;
     a.cell.h_ref = a.cell.h;

@@ -183,6 +183,13 @@ impl Default for LimitSpec {
     }
 }
 
+/// Largest accepted [`RveScene::time_step_number`], `dt_factor · √max(1, 3 νc)`. A single
+/// contact is stable up to 2 (central differences, `ω dt < 2`); a disc with several contacts
+/// has faster modes. Measured on dense 60- and 200-disc packings (docs/stability.md): stable at
+/// 1.16 (`dt_factor` 0.8 with `νc` 0.7, `νc` 5 with 0.3, radius ratios 1–100), unstable at 1.30
+/// and above (`dt_factor` 0.9 with `νc` 0.7, `νc` 7 with 0.3, ...). The defaults give 0.43.
+pub const MAX_TIME_STEP_NUMBER: f64 = 1.2;
+
 /// A complete RVE scene (`[rve]`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -218,6 +225,7 @@ impl RveScene {
         }
         self.contact.validate()?;
         self.integration.validate()?;
+        self.check_time_step()?;
         let k = &self.packing;
         if !(k.p0 > 0.0 && k.p0.is_finite()) {
             return Err(GmError::scene(
@@ -335,6 +343,33 @@ impl RveScene {
             return Err(GmError::scene(format!(
                 "rve.update.relax_max_steps = {} is above the limit {}; raise rve.limits.max_update_steps",
                 u.relax_max_steps, l.max_update_steps
+            )));
+        }
+        Ok(())
+    }
+
+    /// Stability number of the time step, `dt_factor · √max(1, 3 νc)`: the step over the
+    /// period scale of the stiffest single-contact mode. The time step is
+    /// `dt_factor · min √(m/(2 Ec r))`, which is `1/ω` of the normal mode of the stiffest
+    /// contact a disc can have; the tangential spring `kt = νc kn` acting on the discs'
+    /// translation and rotation (`I = m r²/2`) has `ω² = 3 kt/m_eff`, i.e. √(3 νc) times faster.
+    pub fn time_step_number(&self) -> f64 {
+        self.integration.dt_factor * (3.0 * self.contact.nu_c).max(1.0).sqrt()
+    }
+
+    /// Refuses a time step above the stable one before anything runs (see
+    /// [`MAX_TIME_STEP_NUMBER`]).
+    pub fn check_time_step(&self) -> GmResult<()> {
+        let s = self.time_step_number();
+        if s > MAX_TIME_STEP_NUMBER {
+            let nu = self.contact.nu_c;
+            let dtf_max = MAX_TIME_STEP_NUMBER / (3.0 * nu).max(1.0).sqrt();
+            return Err(GmError::scene(format!(
+                "time step above the stable one: rve.integration.dt_factor × √max(1, 3·rve.contact.nu_c) = {} × √max(1, {:.4}) \
+                 = {s:.4} is above the limit {MAX_TIME_STEP_NUMBER} (packed discs with several contacts go unstable \
+                 there: the packing never settles); lower dt_factor to at most {dtf_max:.4} for nu_c = {nu}",
+                self.integration.dt_factor,
+                3.0 * nu
             )));
         }
         Ok(())
