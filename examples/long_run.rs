@@ -3,6 +3,7 @@
 //! ```text
 //! cargo run --release --example long_run -- dem [STEPS] [COUNT]
 //! cargo run --release --example long_run -- biaxial [AXIAL_STRAIN] [OUT_DIR]
+//! cargo run --release --example long_run -- check-curve OUT_DIR
 //! ```
 //!
 //! `dem`: a packed RVE (COUNT discs, default 400) is driven for STEPS DEM steps (default 10⁶)
@@ -10,9 +11,10 @@
 //! check: (1) a quarter of the steps at a fixed cell **without damping** from a state just
 //! deformed by 1e-3 axial strain and not relaxed — a conservative system apart from friction, so
 //! kinetic + elastic energy must never rise above its start (the central-difference scheme's
-//! own O(dt²) ripple aside); (2) a quarter of strain-driven shear cycles ±0.5 % with the paper's
-//! damping — stress bounded; (3) the rest: biaxial compression at constant lateral strain to
-//! as far as the steps go, then at a fixed cell — stress bounded and finite.
+//! own O(dt²) ripple aside); (2) a quarter of strain-driven shear cycles ±1 % with the paper's
+//! damping — stress bounded; (3) the rest: the paper's drained biaxial test, axial compression
+//! to 20 % spread over the remaining steps with the lateral stress servo-held at p0 — stress
+//! bounded (a few p0) and finite.
 //!
 //! `biaxial`: the multiscale biaxial test of the Rust Q1 host (`quick` preset, 32 RVEs of 150
 //! discs) taken to AXIAL_STRAIN (default 0.15) through the host binary: it must end without a
@@ -20,9 +22,8 @@
 //! The host is called by [`biaxial_host`] only, so that it can be repointed when it moves.
 
 use grainmat::dem::Assembly;
-use grainmat::math::Mat2;
 use grainmat::rve::driver::strain_update;
-use grainmat::rve::{generate, RveScene, UpdateSpec};
+use grainmat::rve::{generate, Control, RveScene, Servo, UpdateSpec};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
@@ -50,9 +51,18 @@ fn main() {
             );
             std::process::exit(biaxial_long_run(strain, &out));
         }
+        Some("check-curve") => {
+            let dir = PathBuf::from(args.get(1).expect("OUT_DIR"));
+            let (rows, last, bad) = check_curve(&dir.join("curve.csv"));
+            println!(
+                "{rows} increments, last axial strain {last:.5}, non-finite mechanical column: {bad}, checkpoint: {}",
+                dir.join("checkpoint.bin").exists()
+            );
+            std::process::exit(i32::from(bad));
+        }
         _ => {
             eprintln!(
-                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR]"
+                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR] | long_run check-curve OUT_DIR"
             );
             std::process::exit(2);
         }
@@ -64,7 +74,7 @@ fn parse_count(s: &str) -> u64 {
 }
 
 /// What the DEM long run measured.
-#[derive(serde::Serialize)]
+#[derive(Debug, serde::Serialize)]
 pub struct DemReport {
     pub discs: usize,
     pub steps: u64,
@@ -76,6 +86,8 @@ pub struct DemReport {
     pub undamped_energy_end: f64,
     /// Largest |σ| component over the whole run, over p0.
     pub max_stress_over_p0: f64,
+    /// The same, at the end of each phase (running maximum).
+    pub max_stress_over_p0_by_phase: [f64; 3],
     /// Largest kinetic over elastic energy seen after phase 1 (the damped phases).
     pub max_kinetic_over_elastic_damped: f64,
     pub final_stress: [f64; 3],
@@ -97,7 +109,7 @@ pub fn dem_long_run(steps: u64, count: usize) -> DemReport {
     let (mut a, _) = generate(&scene, &mut |_, _| {}).expect("packing");
     let mut failures = Vec::new();
     let mut max_s = 0.0f64;
-    let mut track = |a: &Assembly, max_s: &mut f64| {
+    let track = |a: &Assembly, max_s: &mut f64| {
         let s = a.stress();
         for v in s {
             *max_s = max_s.max(v.abs() / p0);
@@ -126,37 +138,58 @@ pub fn dem_long_run(steps: u64, count: usize) -> DemReport {
         track(&a, &mut max_s);
     }
     let e_end = energy(&a);
+    let mut max_phase = [max_s, 0.0, 0.0];
     // The central-difference scheme conserves a modified energy: the ripple of KE + PE at
     // these time steps is well below 1 % (measured); friction can only take energy out.
     if !(emax <= 1.01 * e0) {
         failures.push(format!("undamped energy rose from {e0:e} to {emax:e} J"));
     }
-    // Phase 2: shear cycles ±0.5 % with the paper's damping, relaxing after each update.
+    // Phase 2: drained shear cycles between γ = ±1 % at 1e-5 per step (4000 steps a cycle),
+    // σxx and σyy servo-held at −p0, with the paper's damping.
     a.set_contact(scene.contact.clone()).unwrap();
-    let spec = scene.update.clone();
     let mut ke_ratio = 0.0f64;
     let n2 = taken + steps / 4;
+    let mut servo = Servo::new(&a, 0.3, 1e-4);
     let mut k = 0u64;
     while taken < n2 {
-        let sign = if (k / 10) % 2 == 0 { 1.0 } else { -1.0 };
-        let o = strain_update(&mut a, &[0.0, 0.0, sign * 1e-3], 0.0, &spec).expect("cycle");
-        taken += o.deform_steps + o.relax_steps;
+        let phase = k % 4000;
+        let sign = if (1000..3000).contains(&phase) {
+            -1.0
+        } else {
+            1.0
+        };
+        let ctrl = [
+            Control::Stress(-p0),
+            Control::Stress(-p0),
+            Control::StrainPerStep(sign * 1e-5),
+        ];
+        servo.step(&mut a, &ctrl).expect("shear cycle step");
+        taken += 1;
         k += 1;
-        track(&a, &mut max_s);
-        let pe = a.elastic_energy();
-        if pe > 0.0 {
-            ke_ratio = ke_ratio.max(a.particles.kinetic_energy() / pe);
+        if k % 100 == 0 {
+            track(&a, &mut max_s);
+            let pe = a.elastic_energy();
+            if pe > 0.0 {
+                ke_ratio = ke_ratio.max(a.particles.kinetic_energy() / pe);
+            }
         }
     }
-    // Phase 3: biaxial compression at constant lateral strain, 1e-3 per update, up to 20 %.
-    let mut axial = 0.0;
+    max_phase[1] = max_s;
+    // Phase 3: the paper's biaxial test: axial compression to 20 % at a constant rate spread
+    // over the remaining steps, lateral stress servo-held at −p0, no shear stress.
+    let n3 = steps.saturating_sub(taken).max(1);
+    let rate = 0.2 / n3 as f64;
+    let ctrl = [
+        Control::Stress(-p0),
+        Control::StrainPerStep(-rate),
+        Control::Stress(0.0),
+    ];
+    // Lateral servo rate: up to 10× the axial rate (a dense packing dilates faster than it
+    // is compressed).
+    let mut servo = Servo::new(&a, 0.3, 10.0 * rate);
     while taken < steps {
-        if axial < 0.2 {
-            let o = strain_update(&mut a, &[0.0, -1e-3, 0.0], 0.0, &spec).expect("compression");
-            taken += o.deform_steps + o.relax_steps;
-            axial += 1e-3;
-        } else {
-            a.step(&a.cell.h.clone()).expect("fixed-cell step");
+        for _ in 0..100.min(steps - taken) {
+            servo.step(&mut a, &ctrl).expect("biaxial step");
             taken += 1;
         }
         track(&a, &mut max_s);
@@ -165,16 +198,16 @@ pub fn dem_long_run(steps: u64, count: usize) -> DemReport {
             ke_ratio = ke_ratio.max(a.particles.kinetic_energy() / pe);
         }
     }
+    max_phase[2] = max_s;
     let s = a.stress();
     if !s.iter().all(|v| v.is_finite()) || !max_s.is_finite() {
         failures.push(format!("non-finite stress {s:?}"));
     }
-    // A frictional packing at constant lateral strain and p0 = 300 kPa: stresses of a few p0,
-    // never orders of magnitude above it.
-    if max_s > 20.0 {
+    // A frictional packing in a drained biaxial test: the axial stress peaks at a few p0
+    // (q/p below 1 for φ = 0.5 rad discs), never orders of magnitude above it.
+    if max_s > 10.0 {
         failures.push(format!("stress reached {max_s:.3} p0"));
     }
-    let _ = Mat2::identity();
     DemReport {
         discs: count,
         steps: taken,
@@ -184,12 +217,45 @@ pub fn dem_long_run(steps: u64, count: usize) -> DemReport {
         undamped_energy_max: emax,
         undamped_energy_end: e_end,
         max_stress_over_p0: max_s,
+        max_stress_over_p0_by_phase: max_phase,
         max_kinetic_over_elastic_damped: ke_ratio,
         final_stress: s,
         final_contacts: a.contact_count(),
         ok: failures.is_empty(),
         failures,
     }
+}
+
+/// Rows of `curve.csv`, the last axial strain, and whether any of the host's mechanical
+/// columns (everything before the `ellipticity_*` columns, which are NaN when not probed,
+/// except `cov_deq_window`, NaN by design outside its window) is not finite.
+pub fn check_curve(path: &Path) -> (usize, f64, bool) {
+    let text = std::fs::read_to_string(path).unwrap_or_default();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or("").split(',').collect();
+    let mech = header
+        .iter()
+        .position(|h| h.starts_with("ellipticity"))
+        .unwrap_or(header.len());
+    let (mut rows, mut last, mut bad) = (0, 0.0, false);
+    for l in lines {
+        let cols: Vec<&str> = l.split(',').collect();
+        for (c, h) in cols.iter().zip(&header).take(mech) {
+            // NaN by design while the host's localization window is open or after its onset.
+            if *h == "cov_deq_window" {
+                continue;
+            }
+            match c.parse::<f64>() {
+                Ok(v) if v.is_finite() => {}
+                _ => bad = true,
+            }
+        }
+        if let Some(v) = cols.get(1).and_then(|c| c.parse::<f64>().ok()) {
+            last = v;
+        }
+        rows += 1;
+    }
+    (rows, last, bad)
 }
 
 /// The Rust Q1 biaxial host binary (`cargo build --release --example biaxial`). The one place
@@ -227,8 +293,8 @@ pub fn biaxial_long_run(strain: f64, out: &Path) -> i32 {
     let wall = t.elapsed().as_secs_f64();
     let stdout = String::from_utf8_lossy(&run.stdout);
     let stderr = String::from_utf8_lossy(&run.stderr);
-    let curve = std::fs::read_to_string(out.join("curve.csv")).unwrap_or_default();
-    let nan_in_curve = curve.contains("NaN") || curve.contains("nan") || curve.contains("inf");
+    let (rows, last_strain, nan_in_curve) = check_curve(&out.join("curve.csv"));
+    println!("curve.csv: {rows} increments, last axial strain {last_strain:.5}");
     let checkpoint = out.join("checkpoint.bin").exists();
     println!(
         "exit {:?}, {wall:.1} s, checkpoint {checkpoint}, NaN/inf in curve.csv: {nan_in_curve}",
