@@ -76,6 +76,16 @@ fn contact_stiffness_from_1e6_to_1e12_pa_with_the_time_step_following() {
             "{ec:e}: dt·sqrt(Ec) {k} vs {base}"
         );
     }
+    // At 1e12 the default update strain per step is 33 contact strains: accepted with a
+    // warning that says so (the packing report's warnings); none at the paper's stiffness.
+    let mut stiff = RveScene::default();
+    stiff.contact.ec = 1e12;
+    let w = stiff.validate().unwrap();
+    assert!(
+        w.iter().any(|w| w.contains("max_strain_per_step") && w.contains("3.333e1")),
+        "{w:?}"
+    );
+    assert!(RveScene::default().validate().unwrap().is_empty());
     // Stiff contacts pack and update: the stiffness grows with Ec (Eq. 9: D ∝ kn).
     let mut d11 = Vec::new();
     for ec in ["1e8", "1e10", "1e12"] {

@@ -263,6 +263,20 @@ impl RveScene {
                 100.0 * ratio
             )));
         }
+        // The update's strain per DEM step against the contact strain 1/κ = p0·t/(Ec·r̄):
+        // at the paper's stiffness 1e-5 per step is 0.003 of it; far above 1 the update is a
+        // dynamic impact rather than a quasi-static step (measured at Ec = 1e12 Pa, κ = 3.3e6:
+        // the stress after 2e-4 differs by 15 % between 1e-5 and 1e-6 per step).
+        let per_contact_strain = u.max_strain_per_step * 2.0 / ratio;
+        if per_contact_strain > 1.0 {
+            warnings.push(format!(
+                "rve.update.max_strain_per_step = {} is {per_contact_strain:.3e} times the contact strain \
+                 p0·t/(Ec·r̄) = {:.3e}: updates are rate-dependent; lower it towards {:.3e}",
+                u.max_strain_per_step,
+                0.5 * ratio,
+                0.5 * ratio * 0.03
+            ));
+        }
         if ratio > 0.02 {
             warnings.push(format!(
                 "estimated mean overlap at p0 is {:.1} % of the mean radius (> 2 %): results depend on contact softness",
