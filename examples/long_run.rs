@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release --example long_run -- dem [STEPS] [COUNT]
-//! cargo run --release --example long_run -- biaxial [AXIAL_STRAIN] [OUT_DIR]
+//! cargo run --release --example long_run -- biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE]
 //! cargo run --release --example long_run -- check-curve OUT_DIR
 //! ```
 //!
@@ -17,7 +17,8 @@
 //! bounded (a few p0) and finite.
 //!
 //! `biaxial`: the multiscale biaxial test of the Rust Q1 host (`quick` preset, 32 RVEs of 150
-//! discs) taken to AXIAL_STRAIN (default 0.15) through the host binary: it must end without a
+//! discs) taken to AXIAL_STRAIN (default 0.15), optionally with `solver.accept_tolerance` set to
+//! ACCEPT_TOLERANCE (the quick preset's 1e-2; the fast presets use 3e-2), through the host binary: it must end without a
 //! crash, either at the target or at a clean cut-back stop with a checkpoint, never with NaN.
 //! The host is called by [`biaxial_host`] only, so that it can be repointed when it moves.
 
@@ -49,7 +50,8 @@ fn main() {
                     .cloned()
                     .unwrap_or_else(|| "out/long-run-biaxial".into()),
             );
-            std::process::exit(biaxial_long_run(strain, &out));
+            let accept: Option<f64> = args.get(3).map(|s| s.parse().expect("ACCEPT_TOLERANCE"));
+            std::process::exit(biaxial_long_run(strain, accept, &out));
         }
         Some("check-curve") => {
             let dir = PathBuf::from(args.get(1).expect("OUT_DIR"));
@@ -62,7 +64,7 @@ fn main() {
         }
         _ => {
             eprintln!(
-                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR] | long_run check-curve OUT_DIR"
+                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE] | long_run check-curve OUT_DIR"
             );
             std::process::exit(2);
         }
@@ -270,7 +272,7 @@ pub fn biaxial_host() -> PathBuf {
 
 /// The `quick` preset with its axial strain raised to `strain`, run through the host binary.
 /// Returns the exit code for `main`: 0 when the run reached the target or stopped cleanly.
-pub fn biaxial_long_run(strain: f64, out: &Path) -> i32 {
+pub fn biaxial_long_run(strain: f64, accept_tolerance: Option<f64>, out: &Path) -> i32 {
     let host = biaxial_host();
     let preset = Command::new(&host)
         .args(["--print-preset", "quick"])
@@ -280,6 +282,20 @@ pub fn biaxial_long_run(strain: f64, out: &Path) -> i32 {
     let text = String::from_utf8(preset.stdout).unwrap();
     let text = text.replace("axial_strain = 0.01", &format!("axial_strain = {strain}"));
     assert!(text.contains(&format!("axial_strain = {strain}")));
+    let text = match accept_tolerance {
+        Some(a) => {
+            let t = text.replace(
+                "accept_tolerance = 1e-2 ",
+                &format!("accept_tolerance = {a:e} "),
+            );
+            assert!(
+                t.contains(&format!("accept_tolerance = {a:e} ")),
+                "no accept_tolerance in quick"
+            );
+            t
+        }
+        None => text,
+    };
     std::fs::create_dir_all(out).unwrap();
     let scene = out.join("quick-long.toml");
     std::fs::write(&scene, text).unwrap();
