@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! cargo run --release --example long_run -- dem [STEPS] [COUNT]
-//! cargo run --release --example long_run -- biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE]
+//! cargo run --release --example long_run -- biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE] [EXTRA_TOML]
 //! cargo run --release --example long_run -- check-curve OUT_DIR
 //! ```
 //!
@@ -18,7 +18,8 @@
 //!
 //! `biaxial`: the multiscale biaxial test of the Rust Q1 host (`quick` preset, 32 RVEs of 150
 //! discs) taken to AXIAL_STRAIN (default 0.15), optionally with `solver.accept_tolerance` set to
-//! ACCEPT_TOLERANCE (the quick preset's 1e-2; the fast presets use 3e-2), through the host binary: it must end without a
+//! ACCEPT_TOLERANCE (the quick preset's 1e-2; the fast presets use 3e-2) and EXTRA_TOML appended
+//! (`\n` for new lines), through the host binary: it must end without a
 //! crash, either at the target or at a clean cut-back stop with a checkpoint, never with NaN.
 //! The host is called by [`biaxial_host`] only, so that it can be repointed when it moves.
 
@@ -51,7 +52,8 @@ fn main() {
                     .unwrap_or_else(|| "out/long-run-biaxial".into()),
             );
             let accept: Option<f64> = args.get(3).map(|s| s.parse().expect("ACCEPT_TOLERANCE"));
-            std::process::exit(biaxial_long_run(strain, accept, &out));
+            let extra = args.get(4).map(String::as_str).unwrap_or("");
+            std::process::exit(biaxial_long_run(strain, accept, extra, &out));
         }
         Some("check-curve") => {
             let dir = PathBuf::from(args.get(1).expect("OUT_DIR"));
@@ -64,7 +66,7 @@ fn main() {
         }
         _ => {
             eprintln!(
-                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE] | long_run check-curve OUT_DIR"
+                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE] [EXTRA_TOML] | long_run check-curve OUT_DIR"
             );
             std::process::exit(2);
         }
@@ -143,7 +145,7 @@ pub fn dem_long_run(steps: u64, count: usize) -> DemReport {
     let mut max_phase = [max_s, 0.0, 0.0];
     // The central-difference scheme conserves a modified energy: the ripple of KE + PE at
     // these time steps is well below 1 % (measured); friction can only take energy out.
-    if !(emax <= 1.01 * e0) {
+    if emax > 1.01 * e0 || emax.is_nan() {
         failures.push(format!("undamped energy rose from {e0:e} to {emax:e} J"));
     }
     // Phase 2: drained shear cycles between γ = ±1 % at 1e-5 per step (4000 steps a cycle),
@@ -272,7 +274,12 @@ pub fn biaxial_host() -> PathBuf {
 
 /// The `quick` preset with its axial strain raised to `strain`, run through the host binary.
 /// Returns the exit code for `main`: 0 when the run reached the target or stopped cleanly.
-pub fn biaxial_long_run(strain: f64, accept_tolerance: Option<f64>, out: &Path) -> i32 {
+pub fn biaxial_long_run(
+    strain: f64,
+    accept_tolerance: Option<f64>,
+    extra_toml: &str,
+    out: &Path,
+) -> i32 {
     let host = biaxial_host();
     let preset = Command::new(&host)
         .args(["--print-preset", "quick"])
@@ -296,6 +303,8 @@ pub fn biaxial_long_run(strain: f64, accept_tolerance: Option<f64>, out: &Path) 
         }
         None => text,
     };
+    // Extra TOML (e.g. a `[material.law.rve.update]` table) appended to the scene.
+    let text = format!("{text}\n{}\n", extra_toml.replace("\\n", "\n"));
     std::fs::create_dir_all(out).unwrap();
     let scene = out.join("quick-long.toml");
     std::fs::write(&scene, text).unwrap();
