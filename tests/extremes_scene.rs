@@ -82,7 +82,8 @@ fn contact_stiffness_from_1e6_to_1e12_pa_with_the_time_step_following() {
     stiff.contact.ec = 1e12;
     let w = stiff.validate().unwrap();
     assert!(
-        w.iter().any(|w| w.contains("max_strain_per_step") && w.contains("3.333e1")),
+        w.iter()
+            .any(|w| w.contains("max_strain_per_step") && w.contains("3.333e1")),
         "{w:?}"
     );
     assert!(RveScene::default().validate().unwrap().is_empty());
