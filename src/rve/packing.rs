@@ -4,7 +4,7 @@
 
 use super::driver::{relax, Control, Servo};
 use super::homogenize::{homogenize, unbalanced_ratio, Homogenized};
-use super::scene::RveScene;
+use super::scene::{RveScene, SOFT_PACKING_STIFFNESS};
 use crate::dem::rng::Rng;
 use crate::dem::{Assembly, ContactParams, Particles, PeriodicCell};
 use crate::error::{GmError, GmResult};
@@ -151,16 +151,6 @@ pub fn consolidate(
         }
     }
 }
-
-/// Dimensionless contact stiffness `κ = Ec·r̄/(p0·t)` above which [`generate`] compacts at a
-/// softer `Ec` first (the paper's Table 1 at 300 kPa: κ ≈ 333).
-///
-/// Why: the compaction servo moves the cell by up to `rve.packing.max_strain_per_step` (1e-4)
-/// per DEM step, and the time step follows `Ec` (`dt ∝ 1/√Ec`), so in units of the contact
-/// strain `1/κ` the servo moves `1e-4·κ` per step: 0.03 at κ = 333, 330 at `Ec = 1e12` Pa.
-/// A jamming packing then overshoots p0 by orders of magnitude within a step, the servo
-/// reopens it into a gas, and the cycle repeats: the packing never settled within 3·10⁶ steps.
-pub const SOFT_PACKING_STIFFNESS: f64 = 1e4;
 
 /// The `Ec` of the soft compaction stage of a scene stiffer than [`SOFT_PACKING_STIFFNESS`],
 /// else `None` (the packing is generated exactly as before).

@@ -183,12 +183,22 @@ impl Default for LimitSpec {
     }
 }
 
+/// Dimensionless contact stiffness `κ = Ec·r̄/(p0·t)` above which [`generate`](super::generate) compacts at a
+/// softer `Ec` first (the paper's Table 1 at 300 kPa: κ ≈ 333).
+///
+/// Why: the compaction servo moves the cell by up to `rve.packing.max_strain_per_step` (1e-4)
+/// per DEM step, and the time step follows `Ec` (`dt ∝ 1/√Ec`), so in units of the contact
+/// strain `1/κ` the servo moves `1e-4·κ` per step: 0.03 at κ = 333, 330 at `Ec = 1e12` Pa.
+/// A jamming packing is hit like a wall: measured on 60 discs, the kinetic energy stayed
+/// above the elastic energy for 10⁶ steps and the packing did not settle within 3·10⁶.
+pub(crate) const SOFT_PACKING_STIFFNESS: f64 = 1e4;
+
 /// Largest accepted [`RveScene::time_step_number`], `dt_factor · √max(1, 3 νc)`. A single
 /// contact is stable up to 2 (central differences, `ω dt < 2`); a disc with several contacts
 /// has faster modes. Measured on dense 60- and 200-disc packings (docs/stability.md): stable at
 /// 1.16 (`dt_factor` 0.8 with `νc` 0.7, `νc` 5 with 0.3, radius ratios 1–100), unstable at 1.30
 /// and above (`dt_factor` 0.9 with `νc` 0.7, `νc` 7 with 0.3, ...). The defaults give 0.43.
-pub const MAX_TIME_STEP_NUMBER: f64 = 1.2;
+pub(crate) const MAX_TIME_STEP_NUMBER: f64 = 1.2;
 
 /// A complete RVE scene (`[rve]`).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -380,10 +390,11 @@ impl RveScene {
             let dtf_max = MAX_TIME_STEP_NUMBER / (3.0 * nu).max(1.0).sqrt();
             return Err(GmError::scene(format!(
                 "time step above the stable one: rve.integration.dt_factor × √max(1, 3·rve.contact.nu_c) = {} × √max(1, {:.4}) \
-                 = {s:.4} is above the limit {MAX_TIME_STEP_NUMBER} (packed discs with several contacts go unstable \
+                 = {s:.4} is above the limit {} (packed discs with several contacts go unstable \
                  there: the packing never settles); lower dt_factor to at most {dtf_max:.4} for nu_c = {nu}",
                 self.integration.dt_factor,
-                3.0 * nu
+                3.0 * nu,
+                MAX_TIME_STEP_NUMBER
             )));
         }
         Ok(())
