@@ -30,9 +30,7 @@
 //! Signs: stress and strain tension positive in `D`; q/p and εv (compression positive) as soil
 //! mechanics reports them.
 
-#[path = "biaxial/plot.rs"]
-#[allow(dead_code, clippy::neg_cmp_op_on_partial_ord)]
-mod plot;
+use biaxial::plot;
 
 use grainmat::material::probe::{central_difference_tangent, drained_step};
 use grainmat::material::{model_from_text, TangentKind};

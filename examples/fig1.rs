@@ -6,9 +6,7 @@
 //! Writes `<state>.csv` per sample, `summary.json` and `fig1.png` (q/p and εv against axial
 //! strain). Signs: εv compression positive, so dilation is negative.
 
-#[path = "biaxial/plot.rs"]
-#[allow(dead_code, clippy::neg_cmp_op_on_partial_ord)]
-mod plot;
+use biaxial::plot;
 
 use grainmat::rve::element::{run_element_test, ElementTest, Record};
 use grainmat::rve::{generate, PackingState, RveScene};

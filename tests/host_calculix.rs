@@ -8,13 +8,8 @@
 //! Every ccx run writes the shim's call trace (GRAINMAT_UMAT_TRACE): full-precision strains and
 //! stresses as ccx passed and received them, and what the shim inferred (commit, revert,
 //! repeat), which the tests read besides ccx's own printed output (7 digits).
-#![allow(
-    dead_code,
-    clippy::needless_range_loop,
-    clippy::neg_cmp_op_on_partial_ord
-)]
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;

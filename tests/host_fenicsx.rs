@@ -1,6 +1,6 @@
 //! Cross-host consistency: the DOLFINx 0.11 host (examples/fenicsx/biaxial_fenicsx.py, driving
 //! the same libgrainmat.so through bindings/python) against the Rust host (examples/biaxial,
-//! compiled into this test from its modules), on the same preset files; and DOLFINx serial
+//! its library run in-process), on the same preset files; and DOLFINx serial
 //! against `mpiexec -n 2`.
 //!
 //! Needs `bash scripts/setup-fenicsx.sh` (the venv; its path is in target/fenicsx-venv, else
@@ -13,13 +13,8 @@
 //! increment, amplified by ~100 DEM steps: measured 1e-13), the same iteration and DEM step
 //! counts there, and the whole curve within 2 × accept_tolerance × peak q (each host accepts an
 //! increment with a relative residual up to accept_tolerance; measured ≤ 7e-3).
-#![allow(
-    dead_code,
-    clippy::needless_range_loop,
-    clippy::neg_cmp_op_on_partial_ord
-)]
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 use std::collections::HashMap;
 use std::process::Command;

@@ -2,13 +2,8 @@
 //! is the library's, it cuts back on the retryable statuses only, and a DEM run whose
 //! increments exceed the RVE's `max_increment` recovers by cutting back
 //! (`GM_ERR_INCREMENT_TOO_LARGE`) instead of failing.
-#![allow(
-    dead_code,
-    clippy::needless_range_loop,
-    clippy::neg_cmp_op_on_partial_ord
-)]
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 use backend::MatError;
 

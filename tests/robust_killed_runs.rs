@@ -1,4 +1,4 @@
-//! Killed runs: the biaxial host (`quick` preset, the real example binary loading the real
+//! Killed runs: the biaxial host (`quick` preset, the real `biaxial` binary loading the real
 //! cdylib) is SIGKILLed at random moments several times — during DEM work and once in the
 //! middle of a checkpoint write — and resumed each time with `--resume`; the run it ends with
 //! is bitwise identical to an uninterrupted one (curve, ParaView files, summary; timings
@@ -10,42 +10,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
+#[path = "support/biaxial_bin.rs"]
+mod biaxial_bin;
 #[path = "support/cdylib.rs"]
 mod cdylib;
-
-/// The biaxial example of this profile, built on demand into the test's own target directory
-/// (a no-op after a `cargo test`, which builds the examples).
-fn host_bin() -> PathBuf {
-    let exe = std::env::current_exe().unwrap();
-    let profile_dir = exe.parent().unwrap().parent().unwrap();
-    let target_dir = profile_dir.parent().unwrap();
-    let profile = profile_dir
-        .file_name()
-        .unwrap()
-        .to_string_lossy()
-        .to_string();
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.args(["build", "--example", "biaxial", "--quiet"])
-        .arg("--target-dir")
-        .arg(target_dir)
-        .current_dir(cdylib::root());
-    match profile.as_str() {
-        "release" => {
-            cmd.arg("--release");
-        }
-        "debug" => {}
-        other => {
-            cmd.args(["--profile", other]);
-        }
-    }
-    assert!(
-        cmd.status().unwrap().success(),
-        "cannot build the biaxial example"
-    );
-    let bin = profile_dir.join("examples").join("biaxial");
-    assert!(bin.exists(), "{} missing", bin.display());
-    bin
-}
 
 fn out_dir(name: &str) -> PathBuf {
     let d = cdylib::lib_dir().join("robust-killed").join(name);
@@ -158,7 +126,7 @@ fn fingerprint(out: &Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn sigkilled_and_resumed_runs_end_bitwise_identical() {
-    let bin = host_bin();
+    let bin = biaxial_bin::biaxial_bin();
     let seed: u64 = std::env::var("GM_KILL_SEED")
         .ok()
         .and_then(|s| s.parse().ok())

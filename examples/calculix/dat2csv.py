@@ -6,7 +6,7 @@
 Reads OUTDIR/problem.json (written by deck.py), biaxial.dat (*NODE PRINT totals of RF on TOP
 and BOTTOM, U on NALL, *EL PRINT S, E), biaxial.sta (iterations and attempts per increment) and
 biaxial.cvg (residual per iteration). Writes OUTDIR/curve.csv with the header of
-examples/biaxial/output.rs (row 0: the confinement step at zero displacement, the initial
+examples/biaxial/src/output.rs (row 0: the confinement step at zero displacement, the initial
 state; then one row per converged increment of the loading step), the columns that do not apply to ccx (DEM steps, wall times, windowed CoV,
 ellipticity) as NaN, and OUTDIR/displacements.csv (increment, node, ux, uy; ccx's 7 digits).
 

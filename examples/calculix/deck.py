@@ -11,7 +11,7 @@ material table are read from it; the material table is written unchanged (plus `
 through GRAINMAT_SCENE. Writes OUTDIR/biaxial.inp, OUTDIR/material.json, OUTDIR/problem.json.
 
 The deck: CPE4 plane-strain elements (ccx expands them to C3D8 with 2x2x2 Gauss points), node
-and element numbering of the Rust host plus one (examples/biaxial/mesh.rs), bottom nodes fixed
+and element numbering of the Rust host plus one (examples/biaxial/src/mesh.rs), bottom nodes fixed
 vertically, top nodes driven by -axial_strain*H (ramped over the step), smooth platens (one
 bottom node fixed horizontally: the centre one, or the left one for odd nx) or rough (top and
 bottom fixed horizontally), the confining pressure as a face pressure on both lateral edges,

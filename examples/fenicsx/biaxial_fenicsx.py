@@ -28,7 +28,7 @@ PRESETS = REPO / "examples" / "biaxial" / "presets"
 
 # ---------------------------------------------------------------------------------------------
 # The scene: the Rust host's preset format. Keys this host implements, with their defaults (those
-# of examples/biaxial/scene.rs); any other key is refused with its name.
+# of examples/biaxial/src/scene.rs); any other key is refused with its name.
 DEFAULTS = {
     "mesh": {"nx": None, "ny": None, "width": 0.1, "height": 0.2, "element": "full"},
     "boundary": {"platens": "smooth", "confining_pressure": None},
@@ -687,7 +687,7 @@ def main(argv=None):
                 "residual_history": ";".join(rust_3e(x) for x in inc["residuals"]) if inc else ""}
 
     def probe_ellipticity(inc, rw):
-        """The Rust host's loss-of-ellipticity probe (examples/biaxial/ellipticity.rs): central
+        """The Rust host's loss-of-ellipticity probe (examples/biaxial/src/ellipticity.rs): central
         differences about each point's last increment (6 batch calls), then revert."""
         ds_ = inc["dstrain"]
         h = np.maximum(O["ellipticity_probe"] * np.abs(ds_).max(axis=1), 1e-7)

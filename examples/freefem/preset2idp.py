@@ -6,7 +6,7 @@ into the two files examples/freefem/biaxial.edp reads from its working folder:
   material.json  the material scene handed verbatim to gm_model_new (with solver.tangent applied,
                  as the Rust host does)
 
-Defaults are the Rust host's (examples/biaxial/scene.rs). Keys the FreeFEM host cannot honour
+Defaults are the Rust host's (examples/biaxial/src/scene.rs). Keys the FreeFEM host cannot honour
 are refused, so that one preset file defines one problem for every host.
 
 usage: preset2idp.py SCENE.toml OUTDIR

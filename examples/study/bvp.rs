@@ -1,4 +1,4 @@
-//! Boundary-value-level runs: the Rust Q1 host (`target/release/examples/biaxial`) on variants
+//! Boundary-value-level runs: the Rust Q1 host (`target/release/biaxial`) on variants
 //! of a preset, each run in its own process; metrics from its `summary.json` and `curve.csv`.
 
 use std::collections::BTreeMap;
@@ -164,10 +164,14 @@ pub fn host_metrics(s: &serde_json::Value, curve: &[(f64, f64, f64)]) -> HostRun
     }
 }
 
-/// Where the host binary is: `--host`, else next to this example.
+/// Where the host binary is: `--host`, else in the profile directory above this example's.
 pub fn default_host() -> PathBuf {
     std::env::current_exe()
         .ok()
-        .and_then(|p| p.parent().map(|d| d.join("biaxial")))
-        .unwrap_or_else(|| PathBuf::from("target/release/examples/biaxial"))
+        .and_then(|p| {
+            p.parent()
+                .and_then(|d| d.parent())
+                .map(|d| d.join("biaxial"))
+        })
+        .unwrap_or_else(|| PathBuf::from("target/release/biaxial"))
 }

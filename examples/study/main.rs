@@ -7,7 +7,7 @@
 //! seed-to-seed scatter are not claimed. Usage and definitions: docs/results/study.md.
 //!
 //! ```text
-//! cargo build --release --examples
+//! cargo build --release --bins --examples
 //! target/release/examples/study [--scale small|full] [--levels element,sequence,bvp] [--seeds N] [--out DIR] [--only KNOB,..] [--quiet]
 //! ```
 //!
@@ -15,7 +15,7 @@
 //! membership), `summary.md` (the tables), `pareto_<level>_<knob>.png` and
 //! `pareto_<level>_overall.png`.
 
-#[path = "../biaxial/plot.rs"]
+#[path = "../biaxial/src/plot.rs"]
 #[allow(dead_code, clippy::neg_cmp_op_on_partial_ord)]
 mod plot;
 

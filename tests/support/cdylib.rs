@@ -30,7 +30,7 @@ pub fn lib_dir() -> &'static Path {
             .to_string_lossy()
             .to_string();
         let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["build", "--lib", "--quiet"])
+        cmd.args(["build", "--lib", "-p", "grainmat", "--quiet"])
             .arg("--target-dir")
             .arg(&target_dir)
             .current_dir(root());

@@ -50,14 +50,12 @@ impl Band {
         i.saturating_sub(self.b)..(i + self.b + 1).min(self.n)
     }
     /// `y = A x` (used by the tests).
-    #[allow(dead_code)]
     pub fn mul(&self, x: &[f64]) -> Vec<f64> {
         (0..self.n)
             .map(|i| self.row_range(i).map(|j| self.get(i, j) * x[j]).sum())
             .collect()
     }
     /// Factorize in place and solve `A x = rhs` (rhs overwritten by x; used by the tests).
-    #[allow(dead_code)]
     pub fn solve(mut self, rhs: &mut [f64]) -> Result<(), String> {
         self.factor()?;
         self.solve_factored(rhs)

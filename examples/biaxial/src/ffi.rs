@@ -121,9 +121,9 @@ pub fn abi_compatible(lib: u32, expected: u32) -> bool {
     }
 }
 
-/// Where the library is looked for: `--lib PATH`, else `$GRAINMAT_LIB`, else
-/// `<repo>/target/release/libgrainmat.so`, else `libgrainmat.so` in the profile directory of this
-/// executable (`target/<profile>/examples/../`, then its `deps/`, where cargo also puts the cdylib).
+/// Where the library is looked for: `--lib PATH`, else `$GRAINMAT_LIB`, else the
+/// `libgrainmat.so` that this crate's build script built with the same profile
+/// (`target/capi-cdylib/<profile>/libgrainmat.so`, see build.rs).
 pub fn resolve_library(cli: Option<&Path>) -> PathBuf {
     if let Some(p) = cli {
         return p.to_path_buf();
@@ -133,20 +133,12 @@ pub fn resolve_library(cli: Option<&Path>) -> PathBuf {
             return PathBuf::from(p);
         }
     }
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/release/libgrainmat.so");
-    if repo.exists() {
-        return repo;
-    }
-    if let Ok(exe) = std::env::current_exe() {
-        if let Some(dir) = exe.parent().and_then(|d| d.parent()) {
-            for p in [dir.join("libgrainmat.so"), dir.join("deps/libgrainmat.so")] {
-                if p.exists() {
-                    return p;
-                }
-            }
-        }
-    }
-    repo
+    built_library()
+}
+
+/// The `libgrainmat.so` built together with this host (by build.rs).
+pub fn built_library() -> PathBuf {
+    PathBuf::from(env!("GM_BUILT_LIB"))
 }
 
 /// The loaded library with its symbols (never unloaded).
@@ -220,7 +212,7 @@ impl Library {
         let h = unsafe { libc::dlopen(cpath.as_ptr(), libc::RTLD_NOW | libc::RTLD_LOCAL) };
         if h.is_null() {
             return Err(format!(
-                "cannot load the grainmat library {}: {} (build it with `cargo build --release --lib`, or pass --lib PATH / set GRAINMAT_LIB)",
+                "cannot load the grainmat library {}: {} (building this host builds it: `cargo build --release -p grainmat-biaxial`; or pass --lib PATH / set GRAINMAT_LIB)",
                 path.display(),
                 dlerror_text()
             ));
@@ -405,7 +397,6 @@ impl Plugin {
     }
 
     /// Update one point with an explicit tangent kind (`gm_update_tangent`).
-    #[allow(dead_code)]
     pub fn update_one(
         &mut self,
         i: usize,
@@ -589,7 +580,6 @@ impl MaterialBackend for Plugin {
 
 impl Plugin {
     /// The material scene text this model was built from.
-    #[allow(dead_code)]
     pub fn scene_text(&self) -> &str {
         &self.law_scene
     }

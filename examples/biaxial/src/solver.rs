@@ -167,7 +167,6 @@ impl Fem {
 
     /// Solve `K δ = r` on the free dofs with `δ = val[c]` on constrained dof `c` (used by the
     /// patch test).
-    #[allow(dead_code)]
     pub fn solve_constrained(&self, k: Band, r: &[f64], val: &[f64]) -> Result<Vec<f64>, String> {
         Ok(self.factor_constrained(k, r, val)?.1)
     }

@@ -27,7 +27,6 @@ pub struct Options {
 
 /// What a run returns (the summary is also written to `summary.json`; the rest is read by the
 /// tests in tests/host_*.rs).
-#[allow(dead_code)]
 pub struct RunResult {
     pub summary: serde_json::Value,
     pub rows: Vec<Row>,

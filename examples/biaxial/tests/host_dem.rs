@@ -2,13 +2,8 @@
 //! 150-disc RVEs, through the C ABI): convergence, equilibrium of the platen force with the
 //! integrated stress, the confining pressure, left–right symmetry before localization, dense-sand
 //! behaviour, and bit-exact checkpoint/resume. Seconds of CPU time.
-#![allow(
-    dead_code,
-    clippy::needless_range_loop,
-    clippy::neg_cmp_op_on_partial_ord
-)]
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 fn quick(axial: &str) -> String {
     let t = set(&preset("quick"), "axial_strain", axial);

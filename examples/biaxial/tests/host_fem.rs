@@ -1,16 +1,9 @@
 //! The biaxial host's FEM core against closed-form laws through the C ABI: Q1 patch test,
 //! analytic elastic biaxial solution, quadratic Newton with Drucker–Prager, cut-back with revert,
-//! and bit-exact checkpoint/resume. The host's modules are compiled into this test crate from
-//! examples/biaxial/ (the example binary itself is not needed); the plugin is the
-//! `libgrainmat.so` that `cargo test --release` builds next to the test binaries' folder
-//! (override with GRAINMAT_LIB).
-#![allow(
-    dead_code,
-    clippy::needless_range_loop,
-    clippy::neg_cmp_op_on_partial_ord
-)]
+//! and bit-exact checkpoint/resume. The plugin is the `libgrainmat.so` this crate's build script
+//! builds (override with GRAINMAT_LIB).
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 use backend::{BatchOut, MatError, MaterialBackend};
 

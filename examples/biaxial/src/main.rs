@@ -1,31 +1,12 @@
-//! The paper's multiscale biaxial compression test (Guo & Zhao 2013), computed by a small
-//! plane-strain Q1 FEM host that uses grainmat **only through its C ABI**, loaded at run time with
-//! `dlopen`/`dlsym` (see `ffi.rs`). Usage and definitions: docs/biaxial-host.md.
+//! The `biaxial` command: the paper's multiscale biaxial compression test through the grainmat
+//! C ABI (the host is the `biaxial` library of this crate). Usage and definitions:
+//! docs/biaxial-host.md.
 //!
 //! ```text
-//! cargo build --release --lib
-//! cargo run --release --example biaxial -- [SCENE.toml] [--preset NAME] [--out DIR] [--lib PATH] [--json] [--quiet] [--resume]
+//! cargo run --release --bin biaxial -- [SCENE.toml] [--preset NAME] [--out DIR] [--lib PATH] [--json] [--quiet] [--resume]
 //! ```
 
-// Numerical kernels index several arrays in step; `!(x > 0.0)` is used on purpose to reject NaN.
-#![allow(clippy::needless_range_loop, clippy::neg_cmp_op_on_partial_ord)]
-
-mod analysis;
-mod backend;
-mod bifurcation;
-mod checkpoint;
-mod ellipticity;
-mod ffi;
-mod figures;
-mod linalg;
-mod mesh;
-mod output;
-mod plot;
-mod q1;
-mod run;
-mod scene;
-mod solver;
-
+use biaxial::{run, scene};
 use clap::Parser;
 use std::path::PathBuf;
 
@@ -46,7 +27,7 @@ struct Cli {
     /// Output folder (default: out/biaxial-<preset or scene name>).
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Path of libgrainmat.so (default: $GRAINMAT_LIB, else target/release/libgrainmat.so).
+    /// Path of libgrainmat.so (default: $GRAINMAT_LIB, else the one built with this host, target/capi-cdylib/<profile>/).
     #[arg(long)]
     lib: Option<PathBuf>,
     /// Print summary.json as the last line of standard output.

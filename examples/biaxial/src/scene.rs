@@ -286,23 +286,23 @@ pub struct Scene {
 
 /// Built-in presets (the files in examples/biaxial/presets/).
 pub const PRESETS: &[(&str, &str)] = &[
-    ("paper-2013", include_str!("presets/paper-2013.toml")),
-    ("fast", include_str!("presets/fast.toml")),
-    ("fast-seeded", include_str!("presets/fast-seeded.toml")),
-    ("fast-switch", include_str!("presets/fast-switch.toml")),
+    ("paper-2013", include_str!("../presets/paper-2013.toml")),
+    ("fast", include_str!("../presets/fast.toml")),
+    ("fast-seeded", include_str!("../presets/fast-seeded.toml")),
+    ("fast-switch", include_str!("../presets/fast-switch.toml")),
     (
         "fast-imperfect",
-        include_str!("presets/fast-imperfect.toml"),
+        include_str!("../presets/fast-imperfect.toml"),
     ),
     (
         "fine-imperfect",
-        include_str!("presets/fine-imperfect.toml"),
+        include_str!("../presets/fine-imperfect.toml"),
     ),
-    ("quick", include_str!("presets/quick.toml")),
-    ("elastic", include_str!("presets/elastic.toml")),
+    ("quick", include_str!("../presets/quick.toml")),
+    ("elastic", include_str!("../presets/elastic.toml")),
     (
         "drucker-prager",
-        include_str!("presets/drucker-prager.toml"),
+        include_str!("../presets/drucker-prager.toml"),
     ),
 ];
 
