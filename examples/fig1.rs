@@ -8,7 +8,7 @@
 
 use biaxial::plot;
 
-use grainmat::rve::element::{run_element_test, ElementTest, Record};
+use grainmat::rve::element_test::{run_element_test, ElementTest, Record};
 use grainmat::rve::{generate, PackingState, RveScene};
 use std::path::PathBuf;
 

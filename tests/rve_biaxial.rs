@@ -1,7 +1,7 @@
 //! The paper's Fig. 1 behaviour at CI size: drained biaxial compression from 300 kPa of dense,
 //! medium and loose 400-disc RVEs.
 
-use grainmat::rve::element::{run_element_test, CellShear, ElementSummary, ElementTest};
+use grainmat::rve::element_test::{run_element_test, CellShear, ElementSummary, ElementTest};
 use grainmat::rve::{generate, PackingState, RveScene};
 
 /// The summary and the largest raw q/p over the first 4 % of axial strain.
@@ -132,7 +132,13 @@ fn bad_scenes_are_refused_with_the_reason() {
 }
 
 /// A 400-disc dense RVE to 3 % axial strain at 300 kPa with the cell's shear `shear`.
-fn short_biaxial(shear: CellShear) -> (Vec<grainmat::rve::element::Record>, ElementSummary, f64) {
+fn short_biaxial(
+    shear: CellShear,
+) -> (
+    Vec<grainmat::rve::element_test::Record>,
+    ElementSummary,
+    f64,
+) {
     let mut scene = RveScene::default();
     scene.particles.count = 400;
     scene.packing.seed = 1;

@@ -10,7 +10,7 @@ mod pareto;
 #[allow(dead_code)]
 mod rve;
 
-use grainmat::rve::element::{ElementSummary, Record};
+use grainmat::rve::element_test::{ElementSummary, Record};
 use pareto::{cheapest_within, error_stat, pareto_front, sd};
 use rve::{RveSetting, SequenceOptions};
 

@@ -11,7 +11,7 @@
 # kt = nu_c*kn exactly, checked at run time; Cundall-Strack law; NewtonIntegrator local damping
 # on the fluctuating velocity; no gravity; Love stress times Lz/t as 2D stress).
 #
-# The loading is grainmat's element test (src/rve/element.rs) step for step:
+# The loading is grainmat's element test (src/rve/element_test.rs) step for step:
 #   - axial (yy) compression: the cell's yy entry shrinks by the factor (1 - s) every step, with
 #     s = 1 - (1 - axial_strain)^(1/n) and n = ceil(axial_strain / rate) steps, so that the
 #     engineering axial strain after n steps is exact (YADE updates H <- (I + dt L) H, so

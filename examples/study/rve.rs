@@ -6,7 +6,7 @@
 
 use grainmat::dem::Assembly;
 use grainmat::material::{model_from_text, MaterialPoint};
-use grainmat::rve::element::{run_element_test, ElementSummary, ElementTest, Record};
+use grainmat::rve::element_test::{run_element_test, ElementSummary, ElementTest, Record};
 use grainmat::rve::{elastic_tangent, generate, RveScene};
 use grainmat::GmResult;
 use std::collections::BTreeMap;

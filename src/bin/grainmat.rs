@@ -7,7 +7,7 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 use grainmat::dem::{Assembly, ContactParams, IntegrationParams, Particles, PeriodicCell};
 use grainmat::error::{parse_scene, GmError, GmResult};
 use grainmat::rve::driver::strain_update;
-use grainmat::rve::element::{run_element_test, CellShear, ElementTest, Record};
+use grainmat::rve::element_test::{run_element_test, CellShear, ElementTest, Record};
 use grainmat::rve::{generate, homogenize, PackingState, RveScene};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde_json::json;
@@ -483,7 +483,7 @@ fn load_or_make(
 ) -> GmResult<(Assembly, f64)> {
     match packing {
         Some(p) => {
-            let a = grainmat::material::dem::load_packing_file(&p.display().to_string())?;
+            let a = grainmat::material::dem_rve::load_packing_file(&p.display().to_string())?;
             let p0 = homogenize(&a).p;
             Ok((a, p0))
         }

@@ -7,7 +7,7 @@
 //! drops `s1`. Conventions are those of [`crate::math`] (tension positive, Voigt xx, yy, xy with
 //! engineering shear, tangent `D[i][j] = ∂σ_i/∂ε_j` row-major).
 
-pub mod dem;
+pub mod dem_rve;
 pub mod drucker_prager;
 pub mod elastic;
 pub mod persist;
@@ -97,7 +97,7 @@ pub trait Model: Send + Sync {
 pub enum LawScene {
     LinearElastic(elastic::LinearElasticParams),
     DruckerPrager(drucker_prager::DruckerPragerParams),
-    DemRve(dem::DemRveParams),
+    DemRve(dem_rve::DemRveParams),
 }
 
 /// The material scene given to `gm_model_new` (TOML or JSON). Unknown keys are an error.
@@ -140,7 +140,7 @@ pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
             scene.tangent,
             scene.threads,
         )?)),
-        LawScene::DemRve(p) => Ok(Box::new(dem::DemRve::new(
+        LawScene::DemRve(p) => Ok(Box::new(dem_rve::DemRve::new(
             p.clone(),
             scene.tangent,
             scene.threads,

@@ -2,7 +2,7 @@
 //! the loss-of-ellipticity check of a tangent.
 
 pub mod driver;
-pub mod element;
+pub mod element_test;
 pub mod homogenize;
 pub mod localization;
 pub mod packing;
