@@ -236,7 +236,7 @@ fn mutate_text(u: &mut Unstructured, text: &mut Vec<u8>) -> arbitrary::Result<()
 /// parse and the validation it starts with are run (the regression tests call `gm_model_new`
 /// itself on huge scenes).
 fn packs_for_long(text: &str) -> bool {
-    use grainmat::material::{dem::PointMode, LawScene, MaterialScene};
+    use grainmat::material::{dem_rve::PointMode, LawScene, MaterialScene};
     match grainmat::error::parse_scene::<MaterialScene>(text) {
         Ok(MaterialScene {
             law: LawScene::DemRve(p),
