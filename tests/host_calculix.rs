@@ -106,6 +106,7 @@ struct Call {
     ip: i64,
     kstep: i64,
     kinc: i64,
+    #[allow(dead_code)] // part of the record (shown by Debug in assertion messages), not compared
     time_start: f64,
     dtime: f64,
     action: String,
