@@ -338,6 +338,14 @@ fn save_packing(a: &Assembly, dir: &Path) -> GmResult<()> {
     write(&dir.join("packing.csv"), &csv)
 }
 
+/// One disc of an imported packing CSV (columns x, y, r; m).
+#[derive(serde::Deserialize)]
+struct Disc {
+    x: f64,
+    y: f64,
+    r: f64,
+}
+
 fn import_csv(
     path: &Path,
     cell_x: Option<f64>,
@@ -351,66 +359,72 @@ fn import_csv(
     let (mut thickness, mut density) = (None, None);
     let mut xy = Vec::new();
     let mut r = Vec::new();
+    // `# key=value ...` lines carry the cell and material; csv skips them as comments.
     for (no, line) in text.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() {
+        let Some(h) = line.trim().strip_prefix('#') else {
             continue;
-        }
-        if let Some(h) = line.strip_prefix('#') {
-            for kv in h.split_whitespace() {
-                if let Some((k, v)) = kv.split_once('=') {
-                    let v: f64 = v.parse().map_err(|_| {
-                        GmError::input(format!(
-                            "{}:{}: bad number in header: {kv}",
-                            path.display(),
-                            no + 1
-                        ))
-                    })?;
-                    match k {
-                        "cell_x" if lx.is_none() => lx = Some(v),
-                        "cell_y" if ly.is_none() => ly = Some(v),
-                        "cell_xy" => hxy = v,
-                        "cell_yx" => hyx = v,
-                        "thickness" => thickness = Some(v),
-                        "density" => density = Some(v),
-                        _ => {}
-                    }
+        };
+        for kv in h.split_whitespace() {
+            if let Some((k, v)) = kv.split_once('=') {
+                let v: f64 = v.parse().map_err(|_| {
+                    GmError::input(format!(
+                        "{}:{}: bad number in header: {kv}",
+                        path.display(),
+                        no + 1
+                    ))
+                })?;
+                match k {
+                    "cell_x" if lx.is_none() => lx = Some(v),
+                    "cell_y" if ly.is_none() => ly = Some(v),
+                    "cell_xy" => hxy = v,
+                    "cell_yx" => hyx = v,
+                    "thickness" => thickness = Some(v),
+                    "density" => density = Some(v),
+                    _ => {}
                 }
             }
-            continue;
         }
-        if line.starts_with('x') {
-            continue;
+    }
+    // The column line `x,y,r` is optional.
+    let has_header = text
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('#'))
+        .is_some_and(|l| l.starts_with('x'));
+    let mut rows = csv::ReaderBuilder::new()
+        .comment(Some(b'#'))
+        .has_headers(has_header)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(text.as_bytes());
+    for rec in rows.records() {
+        let rec = rec.map_err(|e| GmError::input(format!("{}: {e}", path.display())))?;
+        let no = rec.position().map_or(0, |p| p.line());
+        if rec.len() == 1 && rec[0].is_empty() {
+            continue; // a line of blanks
         }
-        let cols: Vec<&str> = line.split(',').collect();
-        if cols.len() != 3 {
+        if rec.len() != 3 {
             return Err(GmError::input(format!(
-                "{}:{}: expected 3 columns x,y,r, got {}",
+                "{}:{no}: expected 3 columns x,y,r, got {}",
                 path.display(),
-                no + 1,
-                cols.len()
+                rec.len()
             )));
         }
-        let v: Vec<f64> = cols
-            .iter()
-            .map(|c| c.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .map_err(|_| {
-                GmError::input(format!(
-                    "{}:{}: not a number: {line}",
-                    path.display(),
-                    no + 1
-                ))
-            })?;
-        if !(v.iter().all(|x| x.is_finite()) && v[2] > 0.0) {
-            return Err(GmError::input(format!(
-                "{}:{}: non-finite value or radius <= 0",
+        let d: Disc = rec.deserialize(None).map_err(|_| {
+            GmError::input(format!(
+                "{}:{no}: not a number: {}",
                 path.display(),
-                no + 1
+                rec.iter().collect::<Vec<_>>().join(",")
+            ))
+        })?;
+        if !([d.x, d.y, d.r].iter().all(|x| x.is_finite()) && d.r > 0.0) {
+            return Err(GmError::input(format!(
+                "{}:{no}: non-finite value or radius <= 0",
+                path.display()
             )));
         }
-        xy.push([v[0], v[1]]);
-        r.push(v[2]);
+        xy.push([d.x, d.y]);
+        r.push(d.r);
     }
     let (lx, ly) = match (lx, ly) {
         (Some(x), Some(y)) if x > 0.0 && y > 0.0 => (x, y),

@@ -5,7 +5,8 @@
 //! the C ABI: Voigt (xx, yy, xy), engineering shear, tension positive, Pa; tangents row-major 3×3.
 
 /// Failure of a material call.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, thiserror::Error)]
+#[error("material status {status} ({}): {message}", crate::ffi::status_name(*.status))]
 pub struct MatError {
     /// `gm_status` value (see /work/notes/abi.md), 0 for host-side errors.
     pub status: u32,
@@ -18,18 +19,6 @@ impl MatError {
     /// (`GM_ERR_INVALID_INPUT`: NaN, repeated points, unknown tangent kind) are not retried.
     pub fn recoverable(&self) -> bool {
         crate::ffi::status_retryable(self.status)
-    }
-}
-
-impl std::fmt::Display for MatError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "material status {} ({}): {}",
-            self.status,
-            crate::ffi::status_name(self.status),
-            self.message
-        )
     }
 }
 

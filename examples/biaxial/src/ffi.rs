@@ -1,5 +1,5 @@
 //! The dlopen layer: the host sees grainmat only through its C ABI (include/grainmat.h), loaded
-//! at run time with `dlopen`/`dlsym` exactly as a C FEM code would. This module and nothing else
+//! at run time with `dlopen`/`dlsym` (through `libloading`) exactly as a C FEM code would. This module and nothing else
 //! in the host contains `unsafe` code.
 //!
 //! Ownership: [`Plugin`] owns one `gm_model` and `n` `gm_point`s and frees them on drop (points
@@ -8,7 +8,7 @@
 //! is used from one host thread; parallelism is inside `gm_update_batch`.
 
 use crate::backend::{BatchOut, MatError, MaterialBackend};
-use std::ffi::{c_char, c_void, CStr, CString};
+use std::ffi::{c_char, CStr, CString};
 use std::path::{Path, PathBuf};
 
 /// Opaque `gm_model`.
@@ -149,95 +149,76 @@ pub struct Library {
     pub version: String,
 }
 
-fn dlerror_text() -> String {
-    // SAFETY: dlerror returns NULL or a NUL-terminated string owned by libc, valid until the
-    // next dl* call on this thread; it is copied at once.
-    unsafe {
-        let e = libc::dlerror();
-        if e.is_null() {
-            "unknown dlerror".into()
-        } else {
-            CStr::from_ptr(e).to_string_lossy().into_owned()
-        }
-    }
+/// Why a library could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("cannot load the grainmat library {}: {source} (building this host builds it: `cargo build --release -p grainmat-biaxial`; or pass --lib PATH / set GRAINMAT_LIB)", path.display())]
+    Open {
+        path: PathBuf,
+        source: libloading::Error,
+    },
+    #[error("symbol {name} not found: {source}")]
+    Symbol {
+        name: &'static str,
+        source: libloading::Error,
+    },
+    #[error("{}: gm_abi_version() = {abi}, this host expects {want} (semver-compatible)", path.display())]
+    Abi { path: PathBuf, abi: u32, want: u32 },
 }
 
-/// Reinterpret a `dlsym` address as the function pointer type `F`.
+/// The function pointer `F` of the symbol `name` (`None` if the library does not export it).
 ///
 /// # Safety
-/// `p` must be the address of a function whose C signature is exactly `F`.
-unsafe fn fn_from_symbol<F: Copy>(p: *mut c_void) -> F {
-    // function and data pointers have the same size on the supported (ELF) platforms
-    assert_eq!(std::mem::size_of::<F>(), std::mem::size_of::<*mut c_void>());
-    // SAFETY: same size (checked); validity of the signature is the caller's contract.
-    unsafe { std::mem::transmute_copy::<*mut c_void, F>(&p) }
-}
-
-macro_rules! sym {
-    ($h:expr, $name:literal) => {{
-        let cname = concat!($name, "\0");
-        // SAFETY: `$h` is a live handle from dlopen and `cname` is NUL-terminated.
-        let p: *mut c_void = unsafe { libc::dlsym($h, cname.as_ptr() as *const c_char) };
-        if p.is_null() {
-            return Err(format!("symbol {} not found: {}", $name, dlerror_text()));
-        }
-        // SAFETY: the symbol is the C function of that name declared in include/grainmat.h,
-        // whose signature the field type of `Api` transcribes.
-        unsafe { fn_from_symbol(p) }
-    }};
-}
-
-/// As `sym!`, but `None` when the library does not export the symbol.
-macro_rules! sym_opt {
-    ($h:expr, $name:literal) => {{
-        let cname = concat!($name, "\0");
-        // SAFETY: `$h` is a live handle from dlopen and `cname` is NUL-terminated.
-        let p: *mut c_void = unsafe { libc::dlsym($h, cname.as_ptr() as *const c_char) };
-        if p.is_null() {
-            None
-        } else {
-            // SAFETY: as in `sym!`: the header's function of that name, transcribed in `Api`.
-            Some(unsafe { fn_from_symbol(p) })
-        }
-    }};
+/// `name` must be a function of include/grainmat.h whose C signature `F` transcribes.
+unsafe fn symbol<F: Copy>(
+    lib: &libloading::os::unix::Library,
+    name: &'static str,
+) -> Result<F, LoadError> {
+    // SAFETY: the caller guarantees that `F` is the symbol's signature.
+    unsafe { lib.get::<F>(name.as_bytes()) }
+        .map(|s| *s)
+        .map_err(|source| LoadError::Symbol { name, source })
 }
 
 impl Library {
     /// `dlopen` the library at `path`, resolve all `gm_*` symbols and check the ABI version.
-    pub fn open(path: &Path) -> Result<Library, String> {
-        let cpath = CString::new(path.as_os_str().as_encoded_bytes())
-            .map_err(|_| format!("library path {} contains NUL", path.display()))?;
-        // SAFETY: cpath is NUL-terminated; loading runs the library's initializers (none in a
-        // Rust cdylib beyond the standard runtime).
-        let h = unsafe { libc::dlopen(cpath.as_ptr(), libc::RTLD_NOW | libc::RTLD_LOCAL) };
-        if h.is_null() {
-            return Err(format!(
-                "cannot load the grainmat library {}: {} (building this host builds it: `cargo build --release -p grainmat-biaxial`; or pass --lib PATH / set GRAINMAT_LIB)",
-                path.display(),
-                dlerror_text()
-            ));
-        }
-        let api = Api {
-            abi_version: sym!(h, "gm_abi_version"),
-            version_string: sym!(h, "gm_version_string"),
-            model_new: sym!(h, "gm_model_new"),
-            model_free: sym!(h, "gm_model_free"),
-            model_state_count: sym!(h, "gm_model_state_count"),
-            state_names: sym!(h, "gm_state_names"),
-            init_point: sym!(h, "gm_init_point"),
-            point_free: sym!(h, "gm_point_free"),
-            update_batch: sym!(h, "gm_update_batch"),
-            update_tangent: sym!(h, "gm_update_tangent"),
-            commit_batch: sym!(h, "gm_commit_batch"),
-            revert_batch: sym!(h, "gm_revert_batch"),
-            state: sym!(h, "gm_state"),
-            point_save: sym!(h, "gm_point_save"),
-            point_load: sym!(h, "gm_point_load"),
-            point_particles: sym!(h, "gm_point_particles"),
-            point_contacts: sym!(h, "gm_point_contacts"),
-            last_error: sym!(h, "gm_last_error"),
-            critical_band: sym_opt!(h, "gm_critical_band"),
+    pub fn open(path: &Path) -> Result<Library, LoadError> {
+        use libloading::os::unix::{Library as Dl, RTLD_LOCAL, RTLD_NOW};
+        // SAFETY: loading runs the library's initializers (none in a Rust cdylib beyond the
+        // standard runtime).
+        let h = unsafe { Dl::open(Some(path), RTLD_NOW | RTLD_LOCAL) }.map_err(|source| {
+            LoadError::Open {
+                path: path.to_path_buf(),
+                source,
+            }
+        })?;
+        // SAFETY (every `symbol` call): the name is the C function of include/grainmat.h whose
+        // signature the field type of `Api` transcribes.
+        let api = unsafe {
+            Api {
+                abi_version: symbol(&h, "gm_abi_version")?,
+                version_string: symbol(&h, "gm_version_string")?,
+                model_new: symbol(&h, "gm_model_new")?,
+                model_free: symbol(&h, "gm_model_free")?,
+                model_state_count: symbol(&h, "gm_model_state_count")?,
+                state_names: symbol(&h, "gm_state_names")?,
+                init_point: symbol(&h, "gm_init_point")?,
+                point_free: symbol(&h, "gm_point_free")?,
+                update_batch: symbol(&h, "gm_update_batch")?,
+                update_tangent: symbol(&h, "gm_update_tangent")?,
+                commit_batch: symbol(&h, "gm_commit_batch")?,
+                revert_batch: symbol(&h, "gm_revert_batch")?,
+                state: symbol(&h, "gm_state")?,
+                point_save: symbol(&h, "gm_point_save")?,
+                point_load: symbol(&h, "gm_point_load")?,
+                point_particles: symbol(&h, "gm_point_particles")?,
+                point_contacts: symbol(&h, "gm_point_contacts")?,
+                last_error: symbol(&h, "gm_last_error")?,
+                critical_band: symbol(&h, "gm_critical_band").ok(),
+            }
         };
+        // Never dlclose (see the module comment): give up the handle without closing it.
+        let _ = h.into_raw();
         // SAFETY: plain C calls without arguments; the version string is static per the ABI.
         let (abi, version) = unsafe {
             let v = (api.version_string)();
@@ -250,10 +231,11 @@ impl Library {
         };
         let want = expected_abi();
         if !abi_compatible(abi, want) {
-            return Err(format!(
-                "{}: gm_abi_version() = {abi}, this host expects {want} (semver-compatible)",
-                path.display()
-            ));
+            return Err(LoadError::Abi {
+                path: path.to_path_buf(),
+                abi,
+                want,
+            });
         }
         Ok(Library {
             api,

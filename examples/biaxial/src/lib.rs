@@ -21,4 +21,5 @@ pub mod q1;
 pub mod run;
 pub mod scene;
 pub mod solver;
+pub mod summary;
 pub mod testing;

@@ -65,38 +65,108 @@ fn nan() -> f64 {
 
 pub const CSV_HEADER: &str = "increment,axial_strain,deviatoric_stress_Pa,mean_stress_Pa,volumetric_strain,platen_force_N_per_m,bottom_force_N_per_m,mean_gp_axial_stress_Pa,mean_gp_lateral_stress_Pa,iterations,cutbacks,dem_steps,residual,cov_deq,cov_deq_window,wall_s,material_s,ellipticity_lost_fraction,ellipticity_median_ratio,ellipticity_band_inclination_deg,residual_history";
 
+/// One line of `curve.csv` as written: the columns of [`CSV_HEADER`] (the field names, renamed
+/// where the header carries a unit) with the number format of each (`{:e}`: shortest
+/// round-tripping scientific notation; `{:.6}` for times; plain `{}` for counts and the
+/// ellipticity columns).
+#[derive(Serialize)]
+struct CurveLine<'a> {
+    increment: usize,
+    #[serde(serialize_with = "sci")]
+    axial_strain: f64,
+    #[serde(rename = "deviatoric_stress_Pa", serialize_with = "sci")]
+    deviatoric_stress: f64,
+    #[serde(rename = "mean_stress_Pa", serialize_with = "sci")]
+    mean_stress: f64,
+    #[serde(serialize_with = "sci")]
+    volumetric_strain: f64,
+    #[serde(rename = "platen_force_N_per_m", serialize_with = "sci")]
+    platen_force: f64,
+    #[serde(rename = "bottom_force_N_per_m", serialize_with = "sci")]
+    bottom_force: f64,
+    #[serde(rename = "mean_gp_axial_stress_Pa", serialize_with = "sci")]
+    mean_gp_axial_stress: f64,
+    #[serde(rename = "mean_gp_lateral_stress_Pa", serialize_with = "sci")]
+    mean_gp_lateral_stress: f64,
+    iterations: usize,
+    cutbacks: usize,
+    #[serde(serialize_with = "plain")]
+    dem_steps: f64,
+    #[serde(serialize_with = "sci")]
+    residual: f64,
+    #[serde(serialize_with = "sci")]
+    cov_deq: f64,
+    #[serde(serialize_with = "sci")]
+    cov_deq_window: f64,
+    #[serde(serialize_with = "micro")]
+    wall_s: f64,
+    #[serde(serialize_with = "micro")]
+    material_s: f64,
+    #[serde(serialize_with = "plain")]
+    ellipticity_lost_fraction: f64,
+    #[serde(serialize_with = "plain")]
+    ellipticity_median_ratio: f64,
+    #[serde(serialize_with = "plain")]
+    ellipticity_band_inclination_deg: f64,
+    residual_history: &'a str,
+}
+
+fn sci<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(&format_args!("{x:e}"))
+}
+
+fn micro<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(&format_args!("{x:.6}"))
+}
+
+fn plain<S: serde::Serializer>(x: &f64, s: S) -> Result<S::Ok, S::Error> {
+    s.collect_str(x)
+}
+
+impl<'a> From<&'a Row> for CurveLine<'a> {
+    fn from(r: &'a Row) -> Self {
+        CurveLine {
+            increment: r.increment,
+            axial_strain: r.axial_strain,
+            deviatoric_stress: r.deviatoric_stress,
+            mean_stress: r.mean_stress,
+            volumetric_strain: r.volumetric_strain,
+            platen_force: r.platen_force,
+            bottom_force: r.bottom_force,
+            mean_gp_axial_stress: r.mean_gp_axial_stress,
+            mean_gp_lateral_stress: r.mean_gp_lateral_stress,
+            iterations: r.iterations,
+            cutbacks: r.cutbacks,
+            dem_steps: r.dem_steps,
+            residual: r.residual,
+            cov_deq: r.cov_deq,
+            cov_deq_window: r.cov_deq_window,
+            wall_s: r.wall_s,
+            material_s: r.material_s,
+            ellipticity_lost_fraction: r.ellipticity_lost_fraction,
+            ellipticity_median_ratio: r.ellipticity_median_ratio,
+            ellipticity_band_inclination_deg: r.ellipticity_band_inclination_deg,
+            residual_history: &r.residual_history,
+        }
+    }
+}
+
+/// The text of `curve.csv`: the header line, then one line per row.
+pub fn curve_csv(rows: &[Row]) -> std::io::Result<Vec<u8>> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    if rows.is_empty() {
+        // serde writes the header with the first record
+        w.write_record(CSV_HEADER.split(','))?;
+    }
+    for r in rows {
+        w.serialize(CurveLine::from(r))?;
+    }
+    w.into_inner().map_err(|e| e.into_error())
+}
+
 /// Write the whole curve (rewritten after every increment: a few hundred lines at most).
 pub fn write_csv(path: &Path, rows: &[Row]) -> std::io::Result<()> {
-    let mut s = String::from(CSV_HEADER);
-    s.push('\n');
-    for r in rows {
-        let _ = writeln!(
-            s,
-            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:e},{:.6},{:.6},{},{},{},{}",
-            r.increment,
-            r.axial_strain,
-            r.deviatoric_stress,
-            r.mean_stress,
-            r.volumetric_strain,
-            r.platen_force,
-            r.bottom_force,
-            r.mean_gp_axial_stress,
-            r.mean_gp_lateral_stress,
-            r.iterations,
-            r.cutbacks,
-            r.dem_steps,
-            r.residual,
-            r.cov_deq,
-            r.cov_deq_window,
-            r.wall_s,
-            r.material_s,
-            r.ellipticity_lost_fraction,
-            r.ellipticity_median_ratio,
-            r.ellipticity_band_inclination_deg,
-            r.residual_history
-        );
-    }
-    write_atomic(path, s.as_bytes())
+    write_atomic(path, &curve_csv(rows)?)
 }
 
 /// Write via a temporary file and a rename (a killed run never leaves half a file).
@@ -245,4 +315,79 @@ pub fn deviatoric_strain(e: &[f64; 3]) -> f64 {
 pub fn deviatoric_stress(s: &[f64; 3]) -> f64 {
     let d = 0.5 * (s[0] - s[1]);
     (d * d + s[2] * s[2]).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(k: usize) -> Row {
+        Row {
+            increment: k,
+            axial_strain: 1.0e-3 * k as f64,
+            deviatoric_stress: 123456.789,
+            mean_stress: -2.0,
+            volumetric_strain: 1.0 / 3.0,
+            platen_force: 0.0,
+            bottom_force: 1e300,
+            mean_gp_axial_stress: -0.0,
+            mean_gp_lateral_stress: 5e-324,
+            iterations: 3,
+            cutbacks: 1,
+            dem_steps: 12345.0,
+            residual: 1.5e-7,
+            cov_deq: f64::NAN,
+            cov_deq_window: f64::NAN,
+            wall_s: 0.1234567,
+            material_s: 2.0,
+            ellipticity_lost_fraction: f64::NAN,
+            ellipticity_median_ratio: 0.25,
+            ellipticity_band_inclination_deg: -45.0,
+            residual_history: "1e-2;3.5e-5".into(),
+        }
+    }
+
+    /// The header is CSV_HEADER and every line has each column's format (scientific notation
+    /// for the physics, six decimals for times, plain numbers for counts and ellipticity).
+    #[test]
+    fn curve_csv_lines() {
+        let text = String::from_utf8(curve_csv(&[row(0), row(7)]).unwrap()).unwrap();
+        let mut lines = text.lines();
+        assert_eq!(lines.next(), Some(CSV_HEADER));
+        // the format of the hand-written writer this one replaced
+        let r = row(7);
+        let by_hand = format!(
+            "{},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{},{},{},{:e},{:e},{:e},{:.6},{:.6},{},{},{},{}",
+            r.increment,
+            r.axial_strain,
+            r.deviatoric_stress,
+            r.mean_stress,
+            r.volumetric_strain,
+            r.platen_force,
+            r.bottom_force,
+            r.mean_gp_axial_stress,
+            r.mean_gp_lateral_stress,
+            r.iterations,
+            r.cutbacks,
+            r.dem_steps,
+            r.residual,
+            r.cov_deq,
+            r.cov_deq_window,
+            r.wall_s,
+            r.material_s,
+            r.ellipticity_lost_fraction,
+            r.ellipticity_median_ratio,
+            r.ellipticity_band_inclination_deg,
+            r.residual_history
+        );
+        assert_eq!(
+            lines.next(),
+            Some("0,0e0,1.23456789e5,-2e0,3.333333333333333e-1,0e0,1e300,-0e0,5e-324,3,1,12345,1.5e-7,NaN,NaN,0.123457,2.000000,NaN,0.25,-45,1e-2;3.5e-5")
+        );
+        assert_eq!(lines.next(), Some(by_hand.as_str()));
+        assert_eq!(lines.next(), None);
+        assert!(text.ends_with('\n'));
+        let empty = String::from_utf8(curve_csv(&[]).unwrap()).unwrap();
+        assert_eq!(empty, format!("{CSV_HEADER}\n"));
+    }
 }

@@ -9,7 +9,7 @@ use crate::figures;
 use crate::output::{self, deviatoric_strain, CellFields, Row};
 use crate::scene::{BranchMode, Scene};
 use crate::solver::{Fem, HostState, IncrementResult, Solver};
-use serde_json::json;
+use crate::summary::{BandSelection, FaBandHistory, ForceNetworks, SnapshotCorrelation, Summary};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -50,7 +50,7 @@ pub fn open_plugin(
     n: usize,
 ) -> Result<Box<dyn MaterialBackend>, String> {
     let path = crate::ffi::resolve_library(lib);
-    let l = crate::ffi::Library::open(&path)?;
+    let l = crate::ffi::Library::open(&path).map_err(|e| e.to_string())?;
     let p = crate::ffi::Plugin::new(l, &scene.material_text(), n).map_err(|e| e.to_string())?;
     Ok(Box::new(p))
 }
@@ -562,7 +562,7 @@ pub fn run_with(
     // Fa and εq inside and outside the final high-strain zone along the whole run.
     let zone = analysis::high_strain_cells(&band_field);
     let history = analysis::band_history(&tracker, &zone);
-    let mut fa_history = serde_json::Value::Null;
+    let mut fa_history = None;
     if !history.is_empty() {
         let mut csv = String::from(
             "axial_strain,fa_inside_band,fa_outside_band,eps_q_inside_band,eps_q_outside_band\n",
@@ -585,10 +585,10 @@ pub fn run_with(
             .rev()
             .find(|h| h.fa_inside > h.fa_outside)
             .map(|h| h.axial_strain);
-        fa_history = json!({
-            "max_inside_minus_outside": excess,
-            "at_axial_strain": at,
-            "last_axial_strain_inside_higher": last_higher,
+        fa_history = Some(FaBandHistory {
+            max_inside_minus_outside: excess,
+            at_axial_strain: at,
+            last_axial_strain_inside_higher: last_higher,
         });
         if scene.output.pictures {
             figures::band_history(&out.join("fa_history.png"), &history)?;
@@ -598,7 +598,7 @@ pub fn run_with(
     // field with the final one, and from where it stays at or above PATTERN_THRESHOLD.
     let final_eq: Vec<f64> = st.strain.iter().map(deviatoric_strain).collect();
     let selection = analysis::pattern_correlation(&tracker, &final_eq);
-    let mut band_selection = serde_json::Value::Null;
+    let mut band_selection = None;
     if !selection.is_empty() {
         let mut csv = String::from("axial_strain,eps_q_correlation_with_final\n");
         for (a, r) in &selection {
@@ -612,17 +612,23 @@ pub fn run_with(
                 .find(|(a, _)| *a >= strain * (1.0 - 1e-9))
                 .map(|&(_, r)| r)
         };
-        let snaps: Vec<serde_json::Value> = tracker
+        let snaps: Vec<SnapshotCorrelation> = tracker
             .snapshots
             .iter()
-            .map(|s| json!({"target": s.target, "axial_strain": s.axial_strain, "r": at(s.axial_strain)}))
+            .map(|s| SnapshotCorrelation {
+                target: s.target,
+                axial_strain: s.axial_strain,
+                r: at(s.axial_strain),
+            })
             .collect();
-        band_selection = json!({
-            "threshold": analysis::PATTERN_THRESHOLD,
-            "pattern_fixed_from_axial_strain":
-                analysis::pattern_fixed_from(&selection, analysis::PATTERN_THRESHOLD),
-            "r_at_snapshots": snaps,
-            "r_at_onset": tracker.onset_axial.and_then(at),
+        band_selection = Some(BandSelection {
+            threshold: analysis::PATTERN_THRESHOLD,
+            pattern_fixed_from_axial_strain: analysis::pattern_fixed_from(
+                &selection,
+                analysis::PATTERN_THRESHOLD,
+            ),
+            r_at_snapshots: snaps,
+            r_at_onset: tracker.onset_axial.and_then(at),
         });
         if scene.output.pictures {
             figures::band_selection(
@@ -633,7 +639,7 @@ pub fn run_with(
             )?;
         }
     }
-    let mut networks = serde_json::Value::Null;
+    let mut networks = None;
     if scene.output.pictures {
         figures::load_curve(
             &out.join("load_curve.png"),
@@ -660,9 +666,11 @@ pub fn run_with(
             let ca = solver.mat.contacts(outside).map_err(|e| e.to_string())?;
             let pb_ = solver.mat.particles(inside).map_err(|e| e.to_string())?;
             let cb = solver.mat.contacts(inside).map_err(|e| e.to_string())?;
-            networks = json!({
-                "outside_gp": outside, "inside_gp": inside,
-                "outside": analysis::network_stats(&ca), "inside": analysis::network_stats(&cb),
+            networks = Some(ForceNetworks {
+                outside_gp: outside,
+                inside_gp: inside,
+                outside: analysis::network_stats(&ca),
+                inside: analysis::network_stats(&cb),
             });
             figures::force_networks(
                 &out.join("force_network.png"),
@@ -682,53 +690,64 @@ pub fn run_with(
         (None, true) => "stopped".to_string(),
         (None, false) => "completed".to_string(),
     };
-    let mut summary = json!({
-        "title": scene.title,
-        "status": status,
-        "library": library,
-        "mesh": format!("{}x{}", scene.mesh.nx, scene.mesh.ny),
-        "gauss_points": fem.n_gps(),
-        "platens": format!("{:?}", scene.boundary.platens).to_lowercase(),
-        "confining_pressure": scene.boundary.confining_pressure,
-        "axial_strain_final": st.axial_strain,
-        "peak_deviatoric_stress": peak_q,
-        "axial_strain_at_peak": peak_e,
-        "final_deviatoric_stress": rows.last().map(|r| r.deviatoric_stress),
-        "localization_onset_axial_strain": tracker.onset_axial,
-        "localization_onset_increment": tracker.onset_increment,
-        "band_angle_deg": if tracker.onset_axial.is_some() { band.angle_deg } else { None },
-        "band_signed_angle_deg": if band.signed_angle_deg.is_finite() { Some(band.signed_angle_deg) } else { None },
-        "band_elongation": if band.elongation.is_finite() { Some(band.elongation) } else { None },
-        "band_cells": band.cells.iter().filter(|b| **b).count(),
-        "fa_inside_band": fa_in_out.and_then(|x| x.0),
-        "fa_outside_band": fa_in_out.and_then(|x| x.1),
-        "fa_high_strain_at_onset": tracker.fa_at_onset.map(|x| x.0),
-        "fa_rest_at_onset": tracker.fa_at_onset.map(|x| x.1),
-        "force_networks": networks,
-        "increments": st.increments,
-        "newton_iterations": st.newton_iterations,
-        "newton_iterations_per_increment": st.newton_iterations as f64 / (st.increments.max(1)) as f64,
-        "cutbacks": st.cutbacks,
-        "accepted_unconverged": st.accepted_unconverged,
-        "rve_updates": st.rve_updates,
-        "dem_steps": st.dem_steps,
-        "dem_steps_per_rve_update": st.dem_steps / st.rve_updates.max(1) as f64,
-        "wall_s": wall,
-        "material_s": mat_s,
-        "fem_and_output_s": wall - mat_s,
-        "material_fraction": mat_s / wall.max(1e-12),
-        "material_wall_s_per_rve_update": mat_s / st.rve_updates.max(1) as f64,
-        "resumed": resumed,
-        "ellipticity_loss_axial_strain": ellipticity_onset.map(|r| r.axial_strain),
-        "ellipticity_band_inclination_deg": ellipticity_onset.map(|r| r.ellipticity_band_inclination_deg),
-        "ellipticity_probe_s": probe_s,
-        "branch_switch_axial_strain": solver.state.branch_switch_at,
-        "branch_switch_eigenvalue_ratio": solver.state.branch_switch_eigen_ratio,
-    });
-    summary["fa_band_history"] = fa_history;
-    summary["snapshots"] = json!(tracker.snapshots);
-    summary["band_selection"] = band_selection;
-    summary["localization_window"] = json!(scene.analysis.localization_window);
+    let summary = Summary {
+        title: scene.title.clone(),
+        status,
+        library,
+        mesh: format!("{}x{}", scene.mesh.nx, scene.mesh.ny),
+        gauss_points: fem.n_gps(),
+        platens: format!("{:?}", scene.boundary.platens).to_lowercase(),
+        confining_pressure: scene.boundary.confining_pressure,
+        axial_strain_final: st.axial_strain,
+        peak_deviatoric_stress: peak_q,
+        axial_strain_at_peak: peak_e,
+        final_deviatoric_stress: rows.last().map(|r| r.deviatoric_stress),
+        localization_onset_axial_strain: tracker.onset_axial,
+        localization_onset_increment: tracker.onset_increment,
+        band_angle_deg: if tracker.onset_axial.is_some() {
+            band.angle_deg
+        } else {
+            None
+        },
+        band_signed_angle_deg: band
+            .signed_angle_deg
+            .is_finite()
+            .then_some(band.signed_angle_deg),
+        band_elongation: band.elongation.is_finite().then_some(band.elongation),
+        band_cells: band.cells.iter().filter(|b| **b).count(),
+        fa_inside_band: fa_in_out.and_then(|x| x.0),
+        fa_outside_band: fa_in_out.and_then(|x| x.1),
+        fa_high_strain_at_onset: tracker.fa_at_onset.map(|x| x.0),
+        fa_rest_at_onset: tracker.fa_at_onset.map(|x| x.1),
+        force_networks: networks,
+        increments: st.increments,
+        newton_iterations: st.newton_iterations,
+        newton_iterations_per_increment: st.newton_iterations as f64
+            / (st.increments.max(1)) as f64,
+        cutbacks: st.cutbacks,
+        accepted_unconverged: st.accepted_unconverged,
+        rve_updates: st.rve_updates,
+        dem_steps: st.dem_steps,
+        dem_steps_per_rve_update: st.dem_steps / st.rve_updates.max(1) as f64,
+        wall_s: wall,
+        material_s: mat_s,
+        fem_and_output_s: wall - mat_s,
+        material_fraction: mat_s / wall.max(1e-12),
+        material_wall_s_per_rve_update: mat_s / st.rve_updates.max(1) as f64,
+        resumed,
+        ellipticity_loss_axial_strain: ellipticity_onset.map(|r| r.axial_strain),
+        ellipticity_band_inclination_deg: ellipticity_onset
+            .map(|r| r.ellipticity_band_inclination_deg),
+        ellipticity_probe_s: probe_s,
+        branch_switch_axial_strain: solver.state.branch_switch_at,
+        branch_switch_eigenvalue_ratio: solver.state.branch_switch_eigen_ratio,
+        fa_band_history: fa_history,
+        snapshots: tracker.snapshots.clone(),
+        band_selection,
+        localization_window: scene.analysis.localization_window,
+    };
+    // Through a Value: its keys are sorted, so the file's key order does not follow the struct.
+    let summary = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
     output::write_atomic(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&summary).unwrap().as_bytes(),

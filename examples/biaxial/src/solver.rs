@@ -22,6 +22,22 @@ use crate::scene::{Method, Platens, Scene, SolverScene};
 use serde::{Deserialize, Serialize};
 use std::time::Instant;
 
+/// Broyden: restart from a fresh `K₀` solve when the update's denominator `1 - sₙ·z/|sₙ|²` falls
+/// below this in magnitude (the product form would amplify round-off) …
+const BROYDEN_MIN_DENOMINATOR: f64 = 1e-2;
+/// … or when this many steps are stored (each later solve costs one product per stored step).
+const BROYDEN_MAX_HISTORY: usize = 30;
+/// The backtracking line search multiplies the step length by this at each try.
+const LINE_SEARCH_SHRINK: f64 = 0.5;
+/// Smallest cut-back factor taken from a material's `step_ratio` (a tiny ratio would stall).
+const MIN_STEP_RATIO_CUTBACK: f64 = 0.1;
+/// Stagnation: the best residual of the last `solver.stagnation` iterations is no better than
+/// this times the best one before them (the DEM noise floor is reached).
+const STAGNATION_IMPROVEMENT: f64 = 0.8;
+/// An increment that would leave less than this fraction of the target strain is stretched to
+/// reach the target (no sliver increment from round-off).
+const TARGET_SNAP_FRACTION: f64 = 1e-9;
+
 /// The discretized boundary value problem (immutable during a run).
 pub struct Fem {
     pub mesh: Mesh,
@@ -486,7 +502,8 @@ impl<'a> Solver<'a> {
                     }
                     if let Some(sn) = hist.last() {
                         let den = 1.0 - dot(sn, &z) / dot(sn, sn);
-                        if den.abs() < 1e-2 || hist.len() >= 30 {
+                        if den.abs() < BROYDEN_MIN_DENOMINATOR || hist.len() >= BROYDEN_MAX_HISTORY
+                        {
                             hist.clear();
                             z = fem.solve_free(f, &r).map_err(|e| e.to_string())?;
                         } else {
@@ -527,7 +544,7 @@ impl<'a> Solver<'a> {
                 let mut kept_alpha = 1.0;
                 let mut last_alpha = 1.0;
                 for _ in 0..self.cfg.line_search {
-                    alpha *= 0.5;
+                    alpha *= LINE_SEARCH_SHRINK;
                     let e2 = match self.evaluate(trial(alpha)) {
                         Ok(e) => e,
                         Err(e) if e.recoverable() => {
@@ -572,7 +589,9 @@ impl<'a> Solver<'a> {
                 eprintln!("  it {it}: |r|/|f| = {:.3e}", ev.norm);
             }
             if ev.min_ratio < 1.0 {
-                let f = ev.min_ratio.clamp(0.1, self.cfg.cutback_factor);
+                let f = ev
+                    .min_ratio
+                    .clamp(MIN_STEP_RATIO_CUTBACK, self.cfg.cutback_factor);
                 return Ok(Attempt::Cut(
                     f,
                     format!(
@@ -589,7 +608,7 @@ impl<'a> Solver<'a> {
             }
             let converged = ev.norm < self.cfg.tolerance;
             // stagnation: the best residual of the last `stagnation` iterations is no better
-            // than 0.8 × the best one before them (the DEM noise floor has been reached)
+            // than STAGNATION_IMPROVEMENT × the best one before them (the DEM noise floor)
             let w = self.cfg.stagnation;
             let stagnated = w > 0 && residuals.len() > w && {
                 let n = residuals.len();
@@ -601,7 +620,7 @@ impl<'a> Solver<'a> {
                     .iter()
                     .cloned()
                     .fold(f64::INFINITY, f64::min);
-                recent > 0.8 * before
+                recent > STAGNATION_IMPROVEMENT * before
             };
             let last = it == self.cfg.max_iterations || stagnated;
             let accept_loose = last
@@ -692,7 +711,7 @@ impl<'a> Solver<'a> {
         loop {
             let remaining = target - self.state.axial_strain;
             let h = self.state.increment.min(remaining);
-            let h = if remaining - h < 1e-9 * target {
+            let h = if remaining - h < TARGET_SNAP_FRACTION * target {
                 remaining
             } else {
                 h
