@@ -62,3 +62,104 @@ fn python_binding_unittests() {
         "expected >= 12 Python tests to pass:\n{stderr}"
     );
 }
+
+/// Copy the files of a directory tree (the package sources) into `to`.
+fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        let name = e.file_name();
+        if name == "__pycache__" {
+            continue;
+        }
+        if e.file_type().unwrap().is_dir() {
+            copy_tree(&e.path(), &to.join(&name));
+        } else {
+            std::fs::copy(e.path(), to.join(&name)).unwrap();
+        }
+    }
+}
+
+/// bindings/python installs with pip (`pip install --target`, no network: the installed
+/// setuptools builds it) and the installed package, with the library copied into it before the
+/// build, imports from anywhere without GRAINMAT_LIB and loads the library shipped beside it; its
+/// version is the crate's. Without pip or setuptools for the interpreter: a loud skip.
+#[test]
+fn pip_install_ships_and_finds_the_library() {
+    let py = python_with_numpy();
+    let has = |code: &str| {
+        Command::new(&py)
+            .args(["-c", code])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if !has("import pip, setuptools") {
+        eprintln!(
+            "SKIPPED pip_install_ships_and_finds_the_library ({py} has no pip or setuptools: \
+             install python3-pip and python3-setuptools)"
+        );
+        return;
+    }
+    let pyproject = std::fs::read_to_string(root().join("bindings/python/pyproject.toml")).unwrap();
+    assert!(
+        pyproject.contains(&format!("\nversion = \"{}\"\n", env!("CARGO_PKG_VERSION"))),
+        "bindings/python/pyproject.toml must carry the crate version {}",
+        env!("CARGO_PKG_VERSION")
+    );
+    let tmp = std::env::temp_dir().join(format!("grainmat-pip-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    // Build from a copy: setuptools writes build/ and *.egg-info beside the sources.
+    let src = tmp.join("src");
+    copy_tree(&root().join("bindings/python"), &src);
+    std::fs::copy(cdylib(), src.join("grainmat/libgrainmat.so")).unwrap();
+    let target = tmp.join("site");
+    let out = Command::new(&py)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--no-index",
+            "--no-deps",
+            "--no-build-isolation",
+            "--target",
+        ])
+        .arg(&target)
+        .arg(&src)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "pip install failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new(&py)
+        .args([
+            "-c",
+            "import grainmat as g; print(g.__file__); print(g.library_path()); print(g.version()); \
+             m = g.Model('[law]\\nkind = \"linear_elastic\"\\nyoung = 1e9\\npoisson = 0.25\\n'); \
+             print(m.law)",
+        ])
+        .env("PYTHONPATH", &target)
+        .env_remove("GRAINMAT_LIB")
+        .current_dir(&tmp)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "import failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let lines: Vec<&str> = stdout.lines().collect();
+    let pkg = target.join("grainmat");
+    assert!(lines[0].starts_with(pkg.to_str().unwrap()), "{stdout}");
+    assert_eq!(
+        lines[1],
+        pkg.join("libgrainmat.so").to_str().unwrap(),
+        "{stdout}"
+    );
+    assert_eq!(lines[2], env!("CARGO_PKG_VERSION"));
+    assert_eq!(lines[3], "linear_elastic");
+    let _ = std::fs::remove_dir_all(&tmp);
+}

@@ -4,8 +4,11 @@ Conventions are those of the C ABI (include/grainmat.h): SI units, tension posit
 (xx, yy, xy) with engineering shear, tangent ``D[i, j] = dsigma_i / deps_j``. ``p`` and ``eps_v``
 in the state are compression positive.
 
-The shared library is found via the environment variable ``GRAINMAT_LIB`` (path to
-``libgrainmat.so``) or else ``target/release/libgrainmat.so`` of the repository holding this file.
+The shared library is, in this order: the environment variable ``GRAINMAT_LIB`` (path to
+``libgrainmat.so``); a ``libgrainmat.so`` beside this file (a wheel built with the library copied
+into the package); ``target/release/libgrainmat.so`` of the repository holding this file (a source
+checkout or ``pip install -e``); else ``libgrainmat.so`` on the dynamic loader's search path
+(``LD_LIBRARY_PATH``, the ldconfig cache).
 
 Threads: a :class:`Model` may be shared by threads; a :class:`Point` is used by one thread at a
 time. Every failing call raises :class:`GrainmatError` carrying the status and message; the
@@ -56,11 +59,16 @@ class GrainmatError(Exception):
 
 
 def library_path():
-    """Path of the shared library that will be loaded."""
+    """Path of the shared library that will be loaded (a bare file name: the loader's search)."""
     env = _os.environ.get("GRAINMAT_LIB")
     if env:
         return _Path(env)
-    return _Path(__file__).resolve().parents[3] / "target" / "release" / "libgrainmat.so"
+    here = _Path(__file__).resolve().parent
+    for candidate in (here / "libgrainmat.so",
+                      here.parents[1] / "target" / "release" / "libgrainmat.so"):
+        if candidate.exists():
+            return candidate
+    return _Path("libgrainmat.so")
 
 
 _P = _c.c_void_p
@@ -71,10 +79,18 @@ _ST = _c.c_uint32
 
 def _load():
     path = library_path()
-    if not path.exists():
+    bare = path.parent == _Path(".") and not str(path).startswith(".")
+    if not bare and not path.exists():
         raise OSError(f"grainmat library not found at {path} (build it with `cargo build --release` "
                       "or set GRAINMAT_LIB)")
-    lib = _c.CDLL(str(path))
+    try:
+        lib = _c.CDLL(str(path))
+    except OSError as e:
+        if not bare:
+            raise
+        raise OSError(f"grainmat library not found: GRAINMAT_LIB is unset, no libgrainmat.so beside "
+                      f"the package or in the repository's target/release, none on the loader's "
+                      f"path ({e}); build it with `cargo build --release` or set GRAINMAT_LIB") from e
     sig = {
         "gm_abi_version": (_c.c_uint32, []),
         "gm_version_string": (_c.c_char_p, []),
