@@ -36,6 +36,10 @@
 #include <stddef.h>
 #include <stdint.h>
 
+// Most batch worker threads a model may ask for (scene `threads` or `GM_NUM_THREADS`): each
+// one is an OS thread with its own stack, spawned when the first batch runs.
+#define GM_MAX_THREADS 1024
+
 // Tangent kind: the elastic estimate (closed-form elasticity; Eq. 9 of Guo & Zhao for the DEM RVE).
 #define GM_TANGENT_ELASTIC 0
 
@@ -44,10 +48,6 @@
 
 // Tangent kind: a secant estimate (laws without one return their elastic tangent).
 #define GM_TANGENT_SECANT 2
-
-// Most batch worker threads a model may ask for (scene `threads` or `GM_NUM_THREADS`): each
-// one is an OS thread with its own stack, spawned when the first batch runs.
-#define GM_MAX_THREADS 1024
 
 // Version of this header: `major*10000 + minor*100 + patch` of the crate version. Must equal
 // `gm_abi_version()` of the loaded library.
@@ -132,6 +132,15 @@ const char *gm_status_name(gm_status status);
 // NaN input, repeated batch points or unknown tangent kinds, bad scenes, damaged saves, and
 // values that are no status). Thread-safe; never fails.
 uint32_t gm_status_is_retryable(gm_status status);
+
+// Copy this thread's last error message (of the latest failing `gm_` call on this thread;
+// successful calls leave it unchanged; empty if none) into `buf`, truncated to `len - 1` bytes
+// and always NUL-terminated when `len > 0`. Returns the bytes needed for the whole message
+// including the NUL, so `gm_last_error(NULL, 0)` queries the size. Thread-safe (per thread).
+//
+// # Safety
+// `buf` must be NULL or valid for `len` bytes.
+size_t gm_last_error(char *buf, size_t len);
 
 // The ABI version of the loaded library, `major*10000 + minor*100 + patch` of the crate version.
 // Compare with the `GM_ABI_VERSION` macro of the header the host was compiled against.
@@ -260,46 +269,6 @@ gm_status gm_commit(gm_point *point);
 // `point` NULL or valid.
 gm_status gm_revert(gm_point *point);
 
-// Update `n` distinct points in parallel on the model's rayon pool (the pool of the model of
-// `points[0]`, built on first use with the model's thread count: scene `threads`, else
-// `GM_NUM_THREADS`, else all cores). Results are bitwise identical to `n` single `gm_update`
-// calls, for any thread count.
-//
-// Layout: `dstrain` is n×3, `stress` n×3, `tangent` n×9 (point k at `tangent[9k + 3i + j]`),
-// `step_ratio` n, `each` n. Units and conventions as `gm_update`; tangent kind: the scene's.
-//
-// Returns `GM_OK` if every point succeeded, else the status of the first failing point (lowest
-// k; its message goes to `gm_last_error`). `each[k]` receives point k's status; a failing point's
-// outputs are not written and its committed state is untouched. Argument errors (NULL arrays,
-// NULL or repeated points) write nothing at all. `n = 0` is a no-op.
-//
-// Thread safety: the points and arrays must not be used by other threads during the call; the
-// arrays must not overlap one another.
-//
-// # Safety
-// All arrays NULL or valid for their sizes above; handles valid.
-gm_status gm_update_batch(gm_point *const *points,
-                          size_t n,
-                          const double *dstrain,
-                          double *stress,
-                          double *tangent,
-                          double *step_ratio,
-                          gm_status *each);
-
-// Commit `n` distinct points (see `gm_commit`). NULL or repeated entries are refused before any
-// point is committed. `n = 0` is a no-op. The points must not be in use by other threads.
-//
-// # Safety
-// `points` NULL or valid for `n` handles.
-gm_status gm_commit_batch(gm_point *const *points, size_t n);
-
-// Revert `n` distinct points (see `gm_revert`). NULL or repeated entries are refused before any
-// point is reverted. `n = 0` is a no-op. The points must not be in use by other threads.
-//
-// # Safety
-// `points` NULL or valid for `n` handles.
-gm_status gm_revert_batch(gm_point *const *points, size_t n);
-
 // Internal state variables of the latest state (trial if an update is pending, else committed),
 // in the order `gm_state_names` lists (units: Pa for stresses, dimensionless otherwise; `p` and
 // `eps_v` compression positive). `len` and `*written` count doubles; `*written` = count needed,
@@ -373,14 +342,45 @@ gm_status gm_point_particles(const gm_point *point, double *xyr, size_t len, siz
 // `point` NULL or valid; `c` NULL or valid for `len` doubles; `written` NULL or writable.
 gm_status gm_point_contacts(const gm_point *point, double *c, size_t len, size_t *written);
 
-// Copy this thread's last error message (of the latest failing `gm_` call on this thread;
-// successful calls leave it unchanged; empty if none) into `buf`, truncated to `len - 1` bytes
-// and always NUL-terminated when `len > 0`. Returns the bytes needed for the whole message
-// including the NUL, so `gm_last_error(NULL, 0)` queries the size. Thread-safe (per thread).
+// Update `n` distinct points in parallel on the model's rayon pool (the pool of the model of
+// `points[0]`, built on first use with the model's thread count: scene `threads`, else
+// `GM_NUM_THREADS`, else all cores). Results are bitwise identical to `n` single `gm_update`
+// calls, for any thread count.
+//
+// Layout: `dstrain` is n×3, `stress` n×3, `tangent` n×9 (point k at `tangent[9k + 3i + j]`),
+// `step_ratio` n, `each` n. Units and conventions as `gm_update`; tangent kind: the scene's.
+//
+// Returns `GM_OK` if every point succeeded, else the status of the first failing point (lowest
+// k; its message goes to `gm_last_error`). `each[k]` receives point k's status; a failing point's
+// outputs are not written and its committed state is untouched. Argument errors (NULL arrays,
+// NULL or repeated points) write nothing at all. `n = 0` is a no-op.
+//
+// Thread safety: the points and arrays must not be used by other threads during the call; the
+// arrays must not overlap one another.
 //
 // # Safety
-// `buf` must be NULL or valid for `len` bytes.
-size_t gm_last_error(char *buf, size_t len);
+// All arrays NULL or valid for their sizes above; handles valid.
+gm_status gm_update_batch(gm_point *const *points,
+                          size_t n,
+                          const double *dstrain,
+                          double *stress,
+                          double *tangent,
+                          double *step_ratio,
+                          gm_status *each);
+
+// Commit `n` distinct points (see `gm_commit`). NULL or repeated entries are refused before any
+// point is committed. `n = 0` is a no-op. The points must not be in use by other threads.
+//
+// # Safety
+// `points` NULL or valid for `n` handles.
+gm_status gm_commit_batch(gm_point *const *points, size_t n);
+
+// Revert `n` distinct points (see `gm_revert`). NULL or repeated entries are refused before any
+// point is reverted. `n = 0` is a no-op. The points must not be in use by other threads.
+//
+// # Safety
+// `points` NULL or valid for `n` handles.
+gm_status gm_revert_batch(gm_point *const *points, size_t n);
 
 // Forget every UMAT point and model (e.g. between two analyses in one process).
 // Must not run concurrently with `gm_umat`.
