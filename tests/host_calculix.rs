@@ -8,13 +8,8 @@
 //! Every ccx run writes the shim's call trace (GRAINMAT_UMAT_TRACE): full-precision strains and
 //! stresses as ccx passed and received them, and what the shim inferred (commit, revert,
 //! repeat), which the tests read besides ccx's own printed output (7 digits).
-#![allow(
-    dead_code,
-    clippy::needless_range_loop,
-    clippy::neg_cmp_op_on_partial_ord
-)]
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -111,6 +106,7 @@ struct Call {
     ip: i64,
     kstep: i64,
     kinc: i64,
+    #[allow(dead_code)] // part of the record (shown by Debug in assertion messages), not compared
     time_start: f64,
     dtime: f64,
     action: String,
