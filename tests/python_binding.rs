@@ -83,7 +83,8 @@ fn copy_tree(from: &std::path::Path, to: &std::path::Path) {
 /// bindings/python installs with pip (`pip install --target`, no network: the installed
 /// setuptools builds it) and the installed package, with the library copied into it before the
 /// build, imports from anywhere without GRAINMAT_LIB and loads the library shipped beside it; its
-/// version is the crate's. Without pip or setuptools for the interpreter: a loud skip.
+/// version is the crate's. Without pip or setuptools for the interpreter: a loud skip (a failure
+/// under `CI`, where scripts/setup.sh has installed them).
 #[test]
 fn pip_install_ships_and_finds_the_library() {
     let py = python_with_numpy();
@@ -94,6 +95,10 @@ fn pip_install_ships_and_finds_the_library() {
             .is_ok_and(|o| o.status.success())
     };
     if !has("import pip, setuptools") {
+        assert!(
+            std::env::var_os("CI").is_none(),
+            "{py} has no pip or setuptools under CI: scripts/setup.sh installs them"
+        );
         eprintln!(
             "SKIPPED pip_install_ships_and_finds_the_library ({py} has no pip or setuptools: \
              install python3-pip and python3-setuptools)"

@@ -25,7 +25,7 @@ fn main() {
         .join(if release { "release" } else { "debug" })
         .join("libgrainmat.so");
     println!("cargo:rustc-env=GM_BUILT_LIB={}", lib.display());
-    for p in ["src", "include", "build.rs", "Cargo.toml", "Cargo.lock"] {
+    for p in ["src", "build.rs", "Cargo.toml", "Cargo.lock"] {
         println!("cargo:rerun-if-changed={}", root.join(p).display());
     }
     // A deleted library (e.g. `rm -r target/capi-cdylib`) is rebuilt.
