@@ -55,13 +55,21 @@ fn lib_dir() -> PathBuf {
     lib_path().parent().unwrap().to_path_buf()
 }
 
-/// Run examples/freefem/run.sh on a scene file; panics with the log on failure.
+/// Run examples/freefem/run.sh on a scene file with its default element (P2); panics with the
+/// log on failure.
 fn run_freefem(scene: &Path, out: &Path) {
+    run_freefem_element(scene, out, "p2")
+}
+
+/// Run examples/freefem/run.sh on a scene file with an element (`p2` or `p1`).
+fn run_freefem_element(scene: &Path, out: &Path, element: &str) {
     let o = Command::new("bash")
         .arg(repo().join("examples/freefem/run.sh"))
         .arg(scene)
         .arg("--out")
         .arg(out)
+        .arg("--element")
+        .arg(element)
         .env("GRAINMAT_LIB_DIR", lib_dir())
         .output()
         .expect("bash");
@@ -138,10 +146,18 @@ fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
     let dir = tmp_dir("ff-elastic");
     let text = preset("elastic");
     let scene_path = scene_file(&dir, "elastic.toml", &text);
-    let ff = dir.join("freefem");
-    run_freefem(&scene_path, &ff);
     let rs = rust_host(&text, "ff-elastic-rust");
+    // both elements of the FreeFEM host: P2 with 3 points per triangle (the default), P1 with 1
+    for (element, npt) in [("p2", 3usize), ("p1", 1)] {
+        let ff = dir.join(format!("freefem-{element}"));
+        run_freefem_element(&scene_path, &ff, element);
+        check_elastic(&ff, &rs, element, npt);
+    }
+    done(&["ff-elastic", "ff-elastic-rust"]);
+}
 
+/// The elastic run of the FreeFEM host in `ff` against the exact solution and the Rust host.
+fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize) {
     // The exact homogeneous plane-strain solution (smooth platens, bottom-centre node fixed).
     let (e, nu, p0, w, h, ea) = (1.0e8, 0.3, 3.0e5, 0.1, 0.2, 0.01);
     let exx = nu / (1.0 - nu) * ea;
@@ -163,17 +179,25 @@ fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
             .max((ux - rs.state.u[2 * v]).abs() / umax)
             .max((uy - rs.state.u[2 * v + 1]).abs() / umax);
     }
-    eprintln!("elastic displacements: vs exact {worst_exact:.2e}, vs Rust host {worst_rust:.2e} (relative to max |u|)");
+    eprintln!("elastic ({element}) displacements: vs exact {worst_exact:.2e}, vs Rust host {worst_rust:.2e} (relative to max |u|)");
     assert!(worst_exact <= 1e-10, "FreeFEM vs exact: {worst_exact:e}");
     assert!(worst_rust <= 1e-10, "FreeFEM vs Rust host: {worst_rust:e}");
 
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["points_per_triangle"], npt, "{summary}");
     let pts = read_csv(&ff.join("final_state.csv"));
-    assert_eq!(pts.len(), 2 * 60, "two points (triangles) per cell");
+    assert_eq!(
+        pts.len(),
+        2 * npt * 60,
+        "two triangles per cell, npt points each"
+    );
     let (mut s_exact, mut s_rust): (f64, f64) = (0.0, 0.0);
     for (k, row) in pts.iter().enumerate() {
         let s = [num(row, "sxx"), num(row, "syy"), num(row, "sxy")];
         let ex = [-p0, syy, 0.0];
-        let cell = k / 2;
+        assert_eq!(num(row, "triangle") as usize, k / npt);
+        let cell = k / (2 * npt);
         for i in 0..3 {
             s_exact = s_exact.max((s[i] - ex[i]).abs() / syy.abs());
             for g in 0..4 {
@@ -181,7 +205,7 @@ fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
             }
         }
     }
-    eprintln!("elastic point stresses: vs exact {s_exact:.2e}, vs Rust host {s_rust:.2e} (relative to |σyy|)");
+    eprintln!("elastic ({element}) point stresses: vs exact {s_exact:.2e}, vs Rust host {s_rust:.2e} (relative to |σyy|)");
     assert!(s_exact <= 1e-10, "stress vs exact: {s_exact:e}");
     assert!(s_rust <= 1e-10, "stress vs Rust host: {s_rust:e}");
 
@@ -206,11 +230,8 @@ fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
     ] {
         assert!(ff.join(f).is_file(), "missing {f}");
     }
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(s["status"], "completed");
-    assert_eq!(s["increments"], 5);
-    done(&["ff-elastic", "ff-elastic-rust"]);
+    assert_eq!(summary["status"], "completed");
+    assert_eq!(summary["increments"], 5);
 }
 
 #[test]
@@ -267,19 +288,38 @@ fn dem_quick_identical_rves_agree_within_the_noise_until_localization() {
     let dir = tmp_dir("ff-quick");
     let text = preset("quick");
     let scene_path = scene_file(&dir, "quick.toml", &text);
-    let ff = dir.join("freefem");
-    run_freefem(&scene_path, &ff);
     let rs = rust_host(&text, "ff-quick-rust");
+    for element in ["p1", "p2"] {
+        let ff = dir.join(format!("freefem-{element}"));
+        run_freefem_element(&scene_path, &ff, element);
+        check_quick(&ff, &rs, element);
+    }
+    done(&["ff-quick", "ff-quick-rust"]);
+}
+
+/// The `quick` run of the FreeFEM host in `ff` (element `p1` or `p2`) against the Rust host.
+fn check_quick(ff: &Path, rs: &run::RunResult, element: &str) {
     let curve = read_csv(&ff.join("curve.csv"));
     // Both hosts start from the same packing (identical RVEs at every point).
     let f0 = num(&curve[0], "platen_force_N_per_m");
     assert!((f0 - rs.rows[0].platen_force).abs() <= 1e-12 * f0);
-    // The first increment: homogeneous strain paths equal to round-off in both hosts, so the
-    // same DEM trajectory (the step count ignores last-bit changes of the increment).
+    // The first increment: every point of both hosts follows one homogeneous strain path.
+    // P1 has the Rust host's nodes, so Broyden's dot products over the nodal vectors, hence the
+    // iterates, are the same to round-off, and so is the DEM trajectory (the step count ignores
+    // last-bit changes of the increment). P2 adds the edge midpoints to those dot products: its
+    // Broyden iterates from the third on are other homogeneous trial strains, and the two
+    // converged solutions agree to the residual each host accepted.
     let f1 = num(&curve[1], "platen_force_N_per_m");
     let d1 = (f1 - rs.rows[1].platen_force).abs() / rs.rows[1].platen_force;
-    eprintln!("quick: increment 1 platen force relative difference {d1:.2e}");
-    assert!(d1 <= 1e-9, "first increment differs by {d1:e}");
+    let res1 = num(&curve[1], "residual").max(rs.rows[1].residual);
+    eprintln!(
+        "quick ({element}): increment 1 platen force relative difference {d1:.2e} (accepted residual {res1:.2e})"
+    );
+    if element == "p1" {
+        assert!(d1 <= 1e-9, "first increment differs by {d1:e}");
+    } else {
+        assert!(d1 <= res1, "first increment differs by {d1:e} > {res1:e}");
+    }
     // Afterwards each host's field carries its own DEM noise (the CoV of Δεq over the points,
     // zero for an exactly homogeneous response); while both hosts are homogeneous to within
     // cov_deq < 1e-3 the platen forces must agree within the accepted relative residual of the
@@ -316,12 +356,11 @@ fn dem_quick_identical_rves_agree_within_the_noise_until_localization() {
             assert!(rel <= 0.05, "increment {}: {rel:e}", b.increment);
         }
     }
-    eprintln!("quick: homogeneous for {homogeneous} increments; departs from {localized_at:?}");
+    eprintln!("quick ({element}): homogeneous for {homogeneous} increments; departs from {localized_at:?}");
     assert!(
         homogeneous >= 4,
         "the homogeneous phase must cover several increments"
     );
-    done(&["ff-quick", "ff-quick-rust"]);
 }
 
 #[test]

@@ -2,6 +2,7 @@
 # Run the FreeFEM biaxial host (examples/freefem/biaxial.edp) on a preset or scene TOML.
 #   bash examples/freefem/run.sh --preset quick [--out DIR]
 #   bash examples/freefem/run.sh my-scene.toml --out out/mine
+#   --element p2 (default: P2 triangles, 3 points each) or p1 (P1 triangles, 1 point each)
 # Needs `bash scripts/setup.sh` (FreeFEM + the plugin in target/freefem/grainmat.so).
 # Environment: GRAINMAT_FF_PLUGIN_DIR (folder of grainmat.so, default <repo>/target/freefem);
 # GRAINMAT_LIB_DIR (folder of libgrainmat.so to use instead of the plugin's rpath
@@ -9,12 +10,13 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
-scene="" ; out=""
+scene="" ; out="" ; element="p2"
 while [ $# -gt 0 ]; do
   case "$1" in
     --preset) scene="$repo/examples/biaxial/presets/$2.toml"; name="$2"; shift 2;;
     --out) out="$2"; shift 2;;
-    -h|--help) sed -n 2,8p "$0"; exit 0;;
+    --element) element="$2"; shift 2;;
+    -h|--help) sed -n 2,9p "$0"; exit 0;;
     *) scene="$1"; name="$(basename "$1" .toml)"; shift;;
   esac
 done
@@ -27,7 +29,7 @@ scene="$(cd "$(dirname "$scene")" && pwd)/$(basename "$scene")"
 plugin_dir="${GRAINMAT_FF_PLUGIN_DIR:-$repo/target/freefem}"
 [ -f "$plugin_dir/grainmat.so" ] || { echo "run.sh: $plugin_dir/grainmat.so missing: run bash scripts/setup.sh" >&2; exit 2; }
 command -v FreeFem++ >/dev/null || { echo "run.sh: FreeFem++ not found: run bash scripts/setup.sh" >&2; exit 2; }
-python3 "$here/preset2idp.py" "$scene" "$out"
+python3 "$here/preset2idp.py" "$scene" "$out" "$element"
 cp "$scene" "$out/scene.toml"
 if [ -n "${GRAINMAT_LIB_DIR:-}" ]; then
   export LD_LIBRARY_PATH="$GRAINMAT_LIB_DIR${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
