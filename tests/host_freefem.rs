@@ -55,13 +55,13 @@ fn lib_dir() -> PathBuf {
     lib_path().parent().unwrap().to_path_buf()
 }
 
-/// Run examples/freefem/run.sh on a scene file with its default element (P2); panics with the
+/// Run examples/freefem/run.sh on a scene file with its default element (P1); panics with the
 /// log on failure.
 fn run_freefem(scene: &Path, out: &Path) {
-    run_freefem_element(scene, out, "p2")
+    run_freefem_element(scene, out, "p1")
 }
 
-/// Run examples/freefem/run.sh on a scene file with an element (`p2` or `p1`).
+/// Run examples/freefem/run.sh on a scene file with an element (`p1` or `p2`).
 fn run_freefem_element(scene: &Path, out: &Path, element: &str) {
     let o = Command::new("bash")
         .arg(repo().join("examples/freefem/run.sh"))
@@ -147,8 +147,8 @@ fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
     let text = preset("elastic");
     let scene_path = scene_file(&dir, "elastic.toml", &text);
     let rs = rust_host(&text, "ff-elastic-rust");
-    // both elements of the FreeFEM host: P2 with 3 points per triangle (the default), P1 with 1
-    for (element, npt) in [("p2", 3usize), ("p1", 1)] {
+    // both elements of the FreeFEM host: P1 with 1 point per triangle (the default), P2 with 3
+    for (element, npt) in [("p1", 1usize), ("p2", 3)] {
         let ff = dir.join(format!("freefem-{element}"));
         run_freefem_element(&scene_path, &ff, element);
         check_elastic(&ff, &rs, element, npt);

@@ -9,10 +9,10 @@ into the two files examples/freefem/biaxial.edp reads from its working folder:
 Defaults are the Rust host's (examples/biaxial/scene.rs). Keys the FreeFEM host cannot honour
 are refused, so that one preset file defines one problem for every host.
 
-usage: preset2idp.py SCENE.toml OUTDIR [p2|p1]
+usage: preset2idp.py SCENE.toml OUTDIR [p1|p2]
 
-The last argument is the FreeFEM host's element (default p2): P2 triangles with the 3-point rule
-qf2pT (FEQF2), or P1 triangles with the 1-point rule qf1pT (FEQF1).
+The last argument is the FreeFEM host's element: p1 (the default), P1 triangles with the 1-point
+rule qf1pT (FEQF1), or p2, P2 triangles with the 3-point rule qf2pT (FEQF2).
 """
 import json
 import math
@@ -64,10 +64,10 @@ def ff_string(s):
 
 def main():
     if len(sys.argv) not in (3, 4):
-        fail("usage: preset2idp.py SCENE.toml OUTDIR [p2|p1]")
-    element = sys.argv[3] if len(sys.argv) == 4 else "p2"
+        fail("usage: preset2idp.py SCENE.toml OUTDIR [p1|p2]")
+    element = sys.argv[3] if len(sys.argv) == 4 else "p1"
     if element not in ELEMENTS:
-        fail(f"element '{element}' (p2 or p1)")
+        fail(f"element '{element}' (p1 or p2)")
     fev, feq, qft, npt, element_name = ELEMENTS[element]
     with open(sys.argv[1], "rb") as f:
         scene = tomllib.load(f)

@@ -2,7 +2,7 @@
 # Run the FreeFEM biaxial host (examples/freefem/biaxial.edp) on a preset or scene TOML.
 #   bash examples/freefem/run.sh --preset quick [--out DIR]
 #   bash examples/freefem/run.sh my-scene.toml --out out/mine
-#   --element p2 (default: P2 triangles, 3 points each) or p1 (P1 triangles, 1 point each)
+#   --element p1 (default: P1 triangles, 1 point each) or p2 (P2 triangles, 3 points each)
 # Needs `bash scripts/setup.sh` (FreeFEM + the plugin in target/freefem/grainmat.so).
 # Environment: GRAINMAT_FF_PLUGIN_DIR (folder of grainmat.so, default <repo>/target/freefem);
 # GRAINMAT_LIB_DIR (folder of libgrainmat.so to use instead of the plugin's rpath
@@ -10,7 +10,7 @@
 set -euo pipefail
 here="$(cd "$(dirname "$0")" && pwd)"
 repo="$(cd "$here/../.." && pwd)"
-scene="" ; out="" ; element="p2"
+scene="" ; out="" ; element="p1"
 while [ $# -gt 0 ]; do
   case "$1" in
     --preset) scene="$repo/examples/biaxial/presets/$2.toml"; name="$2"; shift 2;;
