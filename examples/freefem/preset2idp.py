@@ -9,10 +9,11 @@ into the two files examples/freefem/biaxial.edp reads from its working folder:
 Defaults are the Rust host's (examples/biaxial/scene.rs). Keys the FreeFEM host cannot honour
 are refused, so that one preset file defines one problem for every host.
 
-usage: preset2idp.py SCENE.toml OUTDIR [p1|p2]
+usage: preset2idp.py SCENE.toml OUTDIR [p1|p2|p2-7]
 
 The last argument is the FreeFEM host's element: p1 (the default), P1 triangles with the 1-point
-rule qf1pT (FEQF1), or p2, P2 triangles with the 3-point rule qf2pT (FEQF2).
+rule qf1pT (FEQF1), p2, P2 triangles with the 3-point rule qf2pT (FEQF2), or p2-7, P2 triangles
+with the 7-point rule qf5pT (FEQF5).
 """
 import json
 import math
@@ -44,6 +45,7 @@ KNOWN = {
 ELEMENTS = {
     "p2": ("P2", "FEQF2", "qf2pT", 3, "P2 triangles, 2 per cell, 3 points each, qf2pT (FEQF2)"),
     "p1": ("P1", "FEQF1", "qf1pT", 1, "P1 triangles, 2 per cell, 1 point each, qf1pT (FEQF1)"),
+    "p2-7": ("P2", "FEQF5", "qf5pT", 7, "P2 triangles, 2 per cell, 7 points each, qf5pT (FEQF5)"),
 }
 
 
@@ -64,10 +66,10 @@ def ff_string(s):
 
 def main():
     if len(sys.argv) not in (3, 4):
-        fail("usage: preset2idp.py SCENE.toml OUTDIR [p1|p2]")
+        fail("usage: preset2idp.py SCENE.toml OUTDIR [p1|p2|p2-7]")
     element = sys.argv[3] if len(sys.argv) == 4 else "p1"
     if element not in ELEMENTS:
-        fail(f"element '{element}' (p1 or p2)")
+        fail(f"element '{element}' (p1, p2 or p2-7)")
     fev, feq, qft, npt, element_name = ELEMENTS[element]
     with open(sys.argv[1], "rb") as f:
         scene = tomllib.load(f)

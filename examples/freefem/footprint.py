@@ -1,0 +1,80 @@
+#!/usr/bin/env python3
+"""The residual footprint of ONE material point, per discretization.
+
+A DEM RVE's stress can jump between two Newton/Broyden iterates (a slip event in its packing).
+The relative residual |r_free| / |[f_ext, R]| that such a jump alone produces is the point's
+weight times its B-matrix times the jump, over the reference norm: this script evaluates it on
+the grid of a preset (default: the `fast` preset's 6 x 10 cells of 0.1 m x 0.2 m, p0 = 300 kPa)
+for the Rust host's Q1 element with 2 x 2 Gauss points and the FreeFEM host's two elements
+(P1 with one point per triangle, P2 with the 3 edge-midpoint points of qf2pT), with the
+reference norm of a homogeneous state sigma_xx = -p0, sigma_yy = -(p0 + 2 q).
+
+usage: footprint.py [JUMP_Pa [Q_Pa]]     (defaults 40e3 and 250e3)
+Standard library only; docs/host-freefem.md quotes its output.
+"""
+import math
+import sys
+
+W, H, NX, NY, P0 = 0.1, 0.2, 6, 10, 3.0e5
+
+
+def nodal_norm(grads, w, ds):
+    """|w B^T ds| over the nodes with shape-function gradients `grads`."""
+    f2 = 0.0
+    for gx, gy in grads:
+        fx = w * (gx * ds[0] + gy * ds[2])
+        fy = w * (gy * ds[1] + gx * ds[2])
+        f2 += fx * fx + fy * fy
+    return math.sqrt(f2)
+
+
+def reference(side, top, syy):
+    """|[f_ext, R]| of a homogeneous state: traction loads on both sides, reactions on top and
+    bottom, from the consistent nodal weights of one edge row."""
+    a = 2 * sum((P0 * w) ** 2 for w in side)
+    b = 2 * sum((syy * w) ** 2 for w in top)
+    return math.sqrt(a + b)
+
+
+def main():
+    jump = float(sys.argv[1]) if len(sys.argv) > 1 else 40e3
+    q = float(sys.argv[2]) if len(sys.argv) > 2 else 250e3
+    hx, hy = W / NX, H / NY
+    syy = -(P0 + 2 * q)
+    lin_side = [hy / 2] + [hy] * (NY - 1) + [hy / 2]
+    lin_top = [hx / 2] + [hx] * (NX - 1) + [hx / 2]
+    p2_side = [hy / 6] + [2 * hy / 3, hy / 3] * NY
+    p2_side[-1] = hy / 6
+    p2_top = [hx / 6] + [2 * hx / 3, hx / 3] * NX
+    p2_top[-1] = hx / 6
+    ref_lin = reference(lin_side, lin_top, syy)
+    ref_p2 = reference(p2_side, p2_top, syy)
+
+    g = 1 / math.sqrt(3)
+    q1 = [
+        (a * (1 + b * -g) / 4 * 2 / hx, b * (1 + a * -g) / 4 * 2 / hy)
+        for a, b in [(-1, -1), (1, -1), (1, 1), (-1, 1)]
+    ]
+    area = hx * hy / 2  # a triangle: half a cell
+    lam_grad = [(-1 / hx, -1 / hy), (1 / hx, 0.0), (0.0, 1 / hy)]
+
+    def p2_grads(lam):
+        out = [tuple((4 * lam[i] - 1) * c for c in lam_grad[i]) for i in range(3)]
+        for i, j in [(0, 1), (1, 2), (2, 0)]:
+            out.append(tuple(4 * (lam[j] * lam_grad[i][k] + lam[i] * lam_grad[j][k]) for k in range(2)))
+        return out
+
+    mids = [(0.5, 0.5, 0.0), (0.0, 0.5, 0.5), (0.5, 0.0, 0.5)]
+    print(f"one point's stress jump of {jump / 1e3:.0f} kPa at q = {q / 1e3:.0f} kPa "
+          f"(reference norm: {ref_lin:.4g} N/m linear edges, {ref_p2:.4g} N/m P2)")
+    print("| jump | Q1, 2x2 Gauss point | P1, 1 point per triangle | P2, qf2pT point |")
+    print("| --- | --- | --- | --- |")
+    for name, ds in [("sigma_xx", (jump, 0, 0)), ("sigma_yy", (0, jump, 0)), ("sigma_xy", (0, 0, jump))]:
+        rq = nodal_norm(q1, hx * hy / 4, ds) / ref_lin
+        rp1 = nodal_norm(lam_grad, area, ds) / ref_lin
+        rp2 = max(nodal_norm(p2_grads(m), area / 3, ds) for m in mids) / ref_p2
+        print(f"| {name} | {rq:.2e} | {rp1:.2e} ({rp1 / rq:.2f}x) | {rp2:.2e} ({rp2 / rq:.2f}x) |")
+
+
+if __name__ == "__main__":
+    main()
