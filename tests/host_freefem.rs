@@ -364,6 +364,71 @@ fn check_quick(ff: &Path, rs: &run::RunResult, element: &str) {
 }
 
 #[test]
+fn stagnation_diagnostics_locate_the_residual_and_the_jumping_points() {
+    if !freefem_ready("stagnation_diagnostics_locate_the_residual_and_the_jumping_points") {
+        return;
+    }
+    // `quick` to 0.3 % with a tolerance the DEM noise floor does not let the iterations reach
+    // (only an exactly homogeneous increment may): every other increment ends unconverged and is
+    // accepted under accept_tolerance, with one stagnation.csv row each
+    let dir = tmp_dir("ff-stag");
+    let text = set(
+        &set(&preset("quick"), "tolerance", "1e-12"),
+        "axial_strain",
+        "0.003",
+    );
+    let scene_path = scene_file(&dir, "quick-stagnating.toml", &text);
+    let ff = dir.join("freefem");
+    run_freefem(&scene_path, &ff);
+    let curve = read_csv(&ff.join("curve.csv"));
+    let stag = read_csv(&ff.join("stagnation.csv"));
+    assert_eq!(curve.len(), 4, "three increments, no cut-back");
+    let unconverged: Vec<_> = curve[1..]
+        .iter()
+        .filter(|r| num(r, "residual") >= 1e-12)
+        .collect();
+    assert!(unconverged.len() >= 2, "the DEM noise floor is above 1e-12");
+    assert_eq!(
+        stag.len(),
+        unconverged.len(),
+        "one row per unconverged increment"
+    );
+    let n_points = 2 * 2 * 4; // quick: 2 x 4 cells, P1: one point per triangle
+    for (row, inc) in stag.iter().zip(&unconverged) {
+        assert_eq!(row["outcome"], "accepted");
+        // the row is written before the increment is committed: its axial strain is the start's
+        let start = num(inc, "axial_strain") - 0.001;
+        assert!((num(row, "axial_strain") - start).abs() <= 1e-9);
+        assert_eq!(num(row, "iterations"), num(inc, "iterations"));
+        let (r, r_curve) = (num(row, "residual"), num(inc, "residual"));
+        assert!((r - r_curve).abs() <= 1e-5 * r_curve, "{r} vs {r_curve}");
+        assert!(r < 1e-2, "accepted below accept_tolerance");
+        for share in ["residual_top10pct_dof_share", "dsigma_top10pct_point_share"] {
+            let v = num(row, share);
+            assert!(v > 0.0 && v <= 1.0 + 1e-12, "{share} = {v}");
+        }
+        // the largest nodal residuals are in the sample, in decreasing order
+        assert!(num(row, "dof1_share") >= num(row, "dof2_share"));
+        for k in ["dof1", "dof2", "point1", "point2"] {
+            let (x, y) = (num(row, &format!("{k}_x")), num(row, &format!("{k}_y")));
+            assert!(
+                (0.0..=0.1).contains(&x) && (0.0..=0.2).contains(&y),
+                "{k}: {x}, {y}"
+            );
+        }
+        // the points whose stress moved most between the last two iterates, in decreasing order
+        let (d1, d2) = (num(row, "point1_dsigma_Pa"), num(row, "point2_dsigma_Pa"));
+        assert!(d1 >= d2 && d2 >= 0.0 && d1 > 0.0, "{d1} {d2}");
+        assert!((num(row, "point1") as usize) < n_points);
+        assert!(num(row, "point1_eq_over_mean") > 0.0);
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["accepted_unconverged"], unconverged.len());
+    done(&["ff-stag"]);
+}
+
+#[test]
 fn bad_input_is_a_freefem_error_with_grainmat_message() {
     if !freefem_ready("bad_input_is_a_freefem_error_with_grainmat_message") {
         return;

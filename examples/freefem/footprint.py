@@ -6,7 +6,8 @@ The relative residual |r_free| / |[f_ext, R]| that such a jump alone produces is
 weight times its B-matrix times the jump, over the reference norm: this script evaluates it on
 the grid of a preset (default: the `fast` preset's 6 x 10 cells of 0.1 m x 0.2 m, p0 = 300 kPa)
 for the Rust host's Q1 element with 2 x 2 Gauss points and the FreeFEM host's two elements
-(P1 with one point per triangle, P2 with the 3 edge-midpoint points of qf2pT), with the
+(P1 with one point per triangle, P2 with the 3 edge-midpoint points of qf2pT or the 7 points of
+qf5pT), with the
 reference norm of a homogeneous state sigma_xx = -p0, sigma_yy = -(p0 + 2 q).
 
 usage: footprint.py [JUMP_Pa [Q_Pa]]     (defaults 40e3 and 250e3)
@@ -65,15 +66,23 @@ def main():
         return out
 
     mids = [(0.5, 0.5, 0.0), (0.0, 0.5, 0.5), (0.5, 0.0, 0.5)]
+    # qf5pT (7 points, degree 5): barycentric coordinates and weights (fractions of the area)
+    a, b, wa = 0.059715871789770, 0.470142064105115, 0.132394152788506
+    c, d, wc = 0.797426985353087, 0.101286507323456, 0.125939180544827
+    qf5 = [((1 / 3, 1 / 3, 1 / 3), 0.225)]
+    qf5 += [(p, wa) for p in [(a, b, b), (b, a, b), (b, b, a)]]
+    qf5 += [(p, wc) for p in [(c, d, d), (d, c, d), (d, d, c)]]
     print(f"one point's stress jump of {jump / 1e3:.0f} kPa at q = {q / 1e3:.0f} kPa "
           f"(reference norm: {ref_lin:.4g} N/m linear edges, {ref_p2:.4g} N/m P2)")
-    print("| jump | Q1, 2x2 Gauss point | P1, 1 point per triangle | P2, qf2pT point |")
-    print("| --- | --- | --- | --- |")
+    print("| jump | Q1, 2x2 Gauss point | P1, 1 point per triangle | P2, qf2pT point (largest) | P2, qf5pT point (largest) |")
+    print("| --- | --- | --- | --- | --- |")
     for name, ds in [("sigma_xx", (jump, 0, 0)), ("sigma_yy", (0, jump, 0)), ("sigma_xy", (0, 0, jump))]:
         rq = nodal_norm(q1, hx * hy / 4, ds) / ref_lin
         rp1 = nodal_norm(lam_grad, area, ds) / ref_lin
         rp2 = max(nodal_norm(p2_grads(m), area / 3, ds) for m in mids) / ref_p2
-        print(f"| {name} | {rq:.2e} | {rp1:.2e} ({rp1 / rq:.2f}x) | {rp2:.2e} ({rp2 / rq:.2f}x) |")
+        rp7 = max(nodal_norm(p2_grads(m), area * w, ds) for m, w in qf5) / ref_p2
+        print(f"| {name} | {rq:.2e} | {rp1:.2e} ({rp1 / rq:.2f}x) | {rp2:.2e} ({rp2 / rq:.2f}x) "
+              f"| {rp7:.2e} ({rp7 / rq:.2f}x) |")
 
 
 if __name__ == "__main__":
