@@ -37,3 +37,12 @@ for x in a:
 print('first common strain where |dq| > 1% of peak:',first)
 print('A: %d rows, iterations %d, dem %.4g'%(len(a)-1,sum(x[3] for x in a),sum(x[4] for x in a)))
 print('B: %d rows, iterations %d, dem %.4g'%(len(b)-1,sum(x[3] for x in b),sum(x[4] for x in b)))
+# up to 1 % and beyond: the largest and the median |q_A - q_B| over the larger peak
+common = [(x[0], abs(x[1] - bs[round(x[0], 9)][1]) / pq) for x in a if round(x[0], 9) in bs and x[0] > 0]
+upto = [d for e, d in common if e <= 0.0105]
+after = sorted(d for e, d in common if e > 0.0105)
+if upto:
+    print('to 1%%: largest |dq| %.2f%% of the peak' % (100 * max(upto)))
+if after:
+    print('after 1%%: median |dq| %.2f%%, largest %.2f%% of the peak (%d common rows)'
+          % (100 * after[len(after) // 2], 100 * after[-1], len(after)))
