@@ -262,14 +262,15 @@ pub fn check_curve(path: &Path) -> (usize, f64, bool) {
     (rows, last, bad)
 }
 
-/// The Rust Q1 biaxial host binary (`cargo build --release --example biaxial`). The one place
-/// that names it: repoint here when the host moves to its own crate.
+/// The Rust Q1 biaxial host binary (`cargo build --release --bin biaxial`): `GM_BIAXIAL_HOST`,
+/// else `biaxial` in the profile directory above this example's (`target/release/`).
 pub fn biaxial_host() -> PathBuf {
     if let Ok(p) = std::env::var("GM_BIAXIAL_HOST") {
         return PathBuf::from(p);
     }
     let exe = std::env::current_exe().unwrap();
-    exe.parent().unwrap().join("biaxial")
+    let examples = exe.parent().unwrap();
+    examples.parent().unwrap_or(examples).join("biaxial")
 }
 
 /// The `quick` preset with its axial strain raised to `strain`, run through the host binary.
