@@ -29,8 +29,9 @@ use super::contact::{
     Kinematics, PairChunk, PairForce, PairGroup, LANES,
 };
 use super::neighbours::{build_pairs, wrap_into_cell, Pair};
-use super::params::{ContactParams, IntegrationParams};
+use super::params::{ContactParams, IntegrationParams, PhysicsParams};
 use super::particles::Particles;
+use super::physics::{self, PhysCoeffs, PhysDiscs, PhysLane};
 use crate::error::{GmError, GmResult};
 use crate::math::{Mat2, Voigt};
 use rayon::prelude::*;
@@ -62,6 +63,8 @@ pub struct Assembly {
     pub cell: PeriodicCell,
     pub contact: ContactParams,
     pub integration: IntegrationParams,
+    /// The optional contact physics (off by default; set with [`Assembly::set_physics`]).
+    physics: PhysicsParams,
     /// Rod thickness `t` (m): mass `ρπr²t`, stress divided by `A·t`.
     pub thickness: f64,
     /// Solid density (kg/m³).
@@ -126,6 +129,8 @@ struct WorkList {
     hist: Vec<f64>,
     /// Index in the Verlet list of each lane of `grp` (`INACTIVE` for padding).
     idx: Vec<u32>,
+    /// State of the optional physics of each lane (empty when the physics is off).
+    ph: Vec<PhysLane>,
     /// End of each work chunk (in lanes, a multiple of [`LANES`]): the working pairs of the
     /// Verlet list's chunk (fixed chunks, so the stress sums do not depend on the working list).
     chunk_ends: Vec<usize>,
@@ -149,6 +154,7 @@ impl WorkList {
         std::mem::size_of::<PairGroup>() * self.grp.capacity()
             + 4 * (self.idx.capacity() + self.adj_start.capacity() + self.adj.capacity())
             + 8 * self.hist.capacity()
+            + std::mem::size_of::<PhysLane>() * self.ph.capacity()
             + std::mem::size_of::<usize>() * self.chunk_ends.capacity()
     }
 }
@@ -185,6 +191,13 @@ fn adjacency(
 }
 
 /// The saved form of an [`Assembly`] (field names and order are the file format).
+///
+/// `hist` holds the tangential force of every pair of the Verlet list. With the optional
+/// physics off that is all it holds (the format of an assembly without physics is unchanged).
+/// With physics on it goes on with one block (see [`encode_physics`]): a marker, the format
+/// version of the block, the parameters, then per pair the normal and tangential forces of
+/// the last evaluation, the rolling moment and the bond flag. A reader without physics refuses
+/// such a state (its `hist` is longer than the list).
 #[derive(Serialize, Deserialize)]
 struct AssemblyWire<P, C, Q, H, F, U, E, M> {
     particles: P,
@@ -214,7 +227,11 @@ struct AssemblyWire<P, C, Q, H, F, U, E, M> {
 impl Serialize for Assembly {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         let forces: Vec<PairForce> = (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
-        let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
+        let mut hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
+        if !self.physics.is_off() {
+            let ph: Vec<PhysLane> = (0..self.pairs.len()).map(|p| self.ph_of(p)).collect();
+            encode_physics(&self.physics, &ph, &mut hist);
+        }
         let (adj_start, adj) = adjacency(
             self.particles.len(),
             self.pairs
@@ -260,12 +277,20 @@ impl<'de> Deserialize<'de> for Assembly {
             Vec<usize>,
             Mat2,
         >;
-        let w = Owned::deserialize(d)?;
+        let mut w = Owned::deserialize(d)?;
+        let refuse = |msg: String| {
+            let msg = format!("RVE state: {msg}");
+            // Binary decoders (postcard) drop a custom error's text: keep it for the caller.
+            let _ = LOAD_REFUSAL.try_with(|r| *r.borrow_mut() = Some(msg.clone()));
+            serde::de::Error::custom(msg)
+        };
+        let (physics, ph) = decode_physics(&mut w.hist, w.pairs.len()).map_err(refuse)?;
         let mut a = Assembly {
             particles: w.particles,
             cell: w.cell,
             contact: w.contact,
             integration: w.integration,
+            physics,
             thickness: w.thickness,
             density: w.density,
             dt: w.dt,
@@ -305,18 +330,116 @@ impl<'de> Deserialize<'de> for Assembly {
         // The whole decoded state is checked (a damaged file with a lucky checksum, a buggy
         // writer): refused as a deserialization error, so never stepped or homogenized. The
         // saved adjacency is checked, then derived again from the pairs.
-        if let Err(e) = a.check_loaded(&w.hist, &w.adj_start, &w.adj) {
-            let msg = format!("RVE state: {e}");
-            // Binary decoders (postcard) drop a custom error's text: keep it for the caller.
-            let _ = LOAD_REFUSAL.try_with(|r| *r.borrow_mut() = Some(msg.clone()));
-            return Err(serde::de::Error::custom(msg));
-        }
-        a.set_work_list(&w.hist);
+        a.check_loaded(&w.hist, &w.adj_start, &w.adj)
+            .and_then(|()| {
+                a.physics
+                    .validate(a.contact.ec, a.thickness, a.skin)
+                    .map_err(|e| e.message)
+            })
+            .map_err(refuse)?;
+        a.set_work_list(&w.hist, &ph);
         Ok(a)
     }
 }
 
 const J_ROLE: u32 = 1 << 31;
+
+/// First value of the physics block of a saved `hist` (an unlikely tangential force, N), then
+/// the block's format version.
+const PHYSICS_MARK: f64 = -1.0e300;
+const PHYSICS_VERSION: f64 = 1.0;
+/// Values of the block before the per-pair state: mark, version, parameters.
+const PHYSICS_HEAD: usize = 9;
+
+/// Append the physics block to the saved tangential forces `hist` (see [`AssemblyWire`]).
+fn encode_physics(p: &PhysicsParams, ph: &[PhysLane], hist: &mut Vec<f64>) {
+    let (beta, eta) = p.rolling.as_ref().map_or((0.0, 0.0), |r| (r.beta, r.eta));
+    let (zn, zt) = p
+        .viscous
+        .as_ref()
+        .map_or((0.0, 0.0), |v| (v.normal, v.shear));
+    let (sn, ss) = p
+        .cohesion
+        .as_ref()
+        .map_or((0.0, 0.0), |c| (c.normal_strength, c.shear_strength));
+    let mode = physics::mode_of(p) as f64;
+    hist.extend([
+        PHYSICS_MARK,
+        PHYSICS_VERSION,
+        mode,
+        beta,
+        eta,
+        zn,
+        zt,
+        sn,
+        ss,
+    ]);
+    hist.extend(ph.iter().flat_map(|l| [l.fn_, l.ft, l.m, l.bond]));
+}
+
+/// Split a saved `hist` of `m` pairs into the tangential forces (left in `hist`) and the
+/// physics (off, no lanes, when `hist` holds only the forces).
+fn decode_physics(hist: &mut Vec<f64>, m: usize) -> Result<(PhysicsParams, Vec<PhysLane>), String> {
+    use super::params::{CohesionParams, RollingParams, ViscousParams};
+    if hist.len() <= m {
+        return Ok((PhysicsParams::default(), Vec::new()));
+    }
+    let block = hist.split_off(m);
+    let expect = PHYSICS_HEAD + 4 * m;
+    if block.len() != expect || block[0] != PHYSICS_MARK {
+        return Err(format!(
+            "{} tangential-force values for {m} pairs (neither {m} nor {m} + a physics block of {expect})",
+            m + block.len()
+        ));
+    }
+    if block[1] != PHYSICS_VERSION {
+        return Err(format!(
+            "physics block of format version {}, this library reads version {PHYSICS_VERSION}",
+            block[1]
+        ));
+    }
+    let mode = block[2];
+    if !(mode >= 1.0 && mode <= 7.0 && mode.fract() == 0.0) {
+        return Err(format!("physics block with combination {mode}"));
+    }
+    let mode = mode as u8;
+    let v = &block[3..PHYSICS_HEAD];
+    let p = PhysicsParams {
+        rolling: (mode & 1 != 0).then(|| RollingParams {
+            beta: v[0],
+            eta: v[1],
+        }),
+        viscous: (mode & 2 != 0).then(|| ViscousParams {
+            normal: v[2],
+            shear: v[3],
+        }),
+        cohesion: (mode & 4 != 0).then(|| CohesionParams {
+            normal_strength: v[4],
+            shear_strength: v[5],
+        }),
+    };
+    let lanes: Vec<PhysLane> = block[PHYSICS_HEAD..]
+        .chunks_exact(4)
+        .map(|c| PhysLane {
+            fn_: c[0],
+            ft: c[1],
+            m: c[2],
+            bond: c[3],
+        })
+        .collect();
+    if let Some(k) = lanes.iter().position(|l| {
+        !(l.fn_.is_finite() && l.ft.is_finite() && l.m.is_finite())
+            || !(l.bond == 0.0 || l.bond == 1.0)
+            || (l.bond != 0.0 && mode & 4 == 0)
+            || (l.m != 0.0 && mode & 1 == 0)
+    }) {
+        return Err(format!(
+            "physics state of pair {k} is not valid: {:?}",
+            lanes[k]
+        ));
+    }
+    Ok((p, lanes))
+}
 
 thread_local! {
     static LOAD_REFUSAL: std::cell::RefCell<Option<String>> = const { std::cell::RefCell::new(None) };
@@ -347,8 +470,12 @@ pub struct ContactView {
     pub f: [f64; 2],
     /// Normal stiffness (N/m); tangential is `νc·kn`.
     pub kn: f64,
-    /// At the Coulomb limit.
+    /// At the Coulomb limit (never while bonded).
     pub sliding: bool,
+    /// Rolling moment on `i` (N·m; 0 without rolling resistance), `−m_roll` on `j`.
+    pub m_roll: f64,
+    /// Bonded (cohesion); a bonded pair may carry tension (`fn_ < 0`) and need not touch.
+    pub bonded: bool,
 }
 
 impl Assembly {
@@ -379,6 +506,7 @@ impl Assembly {
             cell,
             contact,
             integration,
+            physics: PhysicsParams::default(),
             thickness,
             density,
             dt: 0.0,
@@ -449,6 +577,72 @@ impl Assembly {
         Ok(())
     }
 
+    /// The optional contact physics in force.
+    pub fn physics(&self) -> &PhysicsParams {
+        &self.physics
+    }
+
+    /// Switch the optional contact physics (validated first; the assembly is unchanged on an
+    /// error). The forces in force stay as they are (the next step applies the new law); with
+    /// cohesion, every pair touching now is bonded. Rolling moments and bonds start from zero
+    /// and none (except these new bonds) when a part is switched on, and are dropped when it
+    /// is switched off.
+    pub fn set_physics(&mut self, physics: PhysicsParams) -> GmResult<()> {
+        physics.validate(self.contact.ec, self.thickness, self.skin)?;
+        let was_off = self.physics.is_off();
+        let old: Vec<PhysLane> = (0..self.pairs.len()).map(|p| self.ph_of(p)).collect();
+        let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
+        let forces: Vec<PairForce> = (0..self.pairs.len()).map(|p| self.pair_force(p)).collect();
+        let bonds = physics.cohesion.is_some();
+        let roll = physics.rolling.is_some();
+        let off = physics.is_off();
+        self.physics = physics;
+        if off {
+            self.set_work_list(&hist, &[]);
+            if !was_off {
+                self.evaluate_forces(0.0);
+            }
+            return Ok(());
+        }
+        let ph: Vec<PhysLane> = forces
+            .iter()
+            .zip(&old)
+            .map(|(f, o)| PhysLane {
+                fn_: f.fn_,
+                ft: f.ft,
+                m: if roll { o.m } else { 0.0 },
+                bond: if bonds && (o.bond != 0.0 || (was_off && f.fn_ > 0.0)) {
+                    1.0
+                } else {
+                    0.0
+                },
+            })
+            .collect();
+        self.set_work_list(&hist, &ph);
+        if !was_off {
+            self.evaluate_forces(0.0);
+        }
+        Ok(())
+    }
+
+    /// Run the physics kernel's general loop with every part off (for tests: it must give
+    /// bitwise the plain kernel's results). Undone by [`Self::set_physics`].
+    #[doc(hidden)]
+    pub fn use_general_physics_loop(&mut self) {
+        let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
+        let ph: Vec<PhysLane> = (0..self.pairs.len())
+            .map(|p| {
+                let f = self.pair_force(p);
+                PhysLane {
+                    fn_: f.fn_,
+                    ft: f.ft,
+                    ..PhysLane::default()
+                }
+            })
+            .collect();
+        self.set_work_list(&hist, &ph);
+    }
+
     /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, working list with
     /// history and adjacency, the pair forces of the parallel path (empty on one thread). The
     /// per-step scratch (packed disc copy, disc sums) is not counted.
@@ -478,7 +672,7 @@ impl Assembly {
     /// Number of touching pairs.
     pub fn contact_count(&self) -> usize {
         (0..self.pairs.len())
-            .filter(|&p| self.pair_force(p).fn_ > 0.0)
+            .filter(|&p| self.is_contact(p, &self.pair_force(p)))
             .count()
     }
 
@@ -494,20 +688,36 @@ impl Assembly {
     /// over to the new list, rebuild the adjacency. Forces must be re-evaluated after it.
     pub fn rebuild(&mut self) -> GmResult<()> {
         let jumps = wrap_into_cell(&mut self.particles, &self.cell);
-        let mut old: HashMap<(u32, u32, i32, i32), f64> = HashMap::new();
-        for (&h, &p) in self.act.hist.iter().zip(&self.act.idx) {
-            if h != 0.0 {
+        let mut old: HashMap<(u32, u32, i32, i32), (f64, PhysLane)> = HashMap::new();
+        let with_ph = !self.act.ph.is_empty();
+        for (a, (&h, &p)) in self.act.hist.iter().zip(&self.act.idx).enumerate() {
+            let ph = if with_ph {
+                self.act.ph[a]
+            } else {
+                PhysLane::default()
+            };
+            if h != 0.0 || (with_ph && (ph.keeps() || ph.fn_ != 0.0 || ph.ft != 0.0)) {
                 let q = &self.pairs[p as usize];
                 let wi = jumps[q.i as usize];
                 let wj = jumps[q.j as usize];
-                old.insert((q.i, q.j, q.sx + wj[0] - wi[0], q.sy + wj[1] - wi[1]), h);
+                old.insert(
+                    (q.i, q.j, q.sx + wj[0] - wi[0], q.sy + wj[1] - wi[1]),
+                    (h, ph),
+                );
             }
         }
         let pairs = build_pairs(&self.particles, &self.cell, self.skin, self.contact.ec)?;
-        let hist: Vec<f64> = pairs
-            .iter()
-            .map(|q| old.get(&(q.i, q.j, q.sx, q.sy)).copied().unwrap_or(0.0))
-            .collect();
+        let carried = |q: &Pair| {
+            old.get(&(q.i, q.j, q.sx, q.sy))
+                .copied()
+                .unwrap_or_default()
+        };
+        let hist: Vec<f64> = pairs.iter().map(|q| carried(q).0).collect();
+        let ph: Vec<PhysLane> = if with_ph {
+            pairs.iter().map(|q| carried(q).1).collect()
+        } else {
+            Vec::new()
+        };
         self.par_forces.clear();
         let mut ends = Vec::new();
         let mut last = 0;
@@ -524,7 +734,7 @@ impl Assembly {
         self.reach = 2.0 * self.particles.max_radius() + self.skin;
         self.disp_bound = 0.0;
         self.rebuilds += 1;
-        self.set_work_list(&hist);
+        self.set_work_list(&hist, &ph);
         Ok(())
     }
 
@@ -536,16 +746,27 @@ impl Assembly {
         }
     }
 
+    /// Physics state of pair `p` of the Verlet list (zero when the physics is off).
+    fn ph_of(&self, p: usize) -> PhysLane {
+        match self.active_of.get(p) {
+            Some(&a) if a != INACTIVE && !self.act.ph.is_empty() => self.act.ph[a as usize],
+            _ => PhysLane::default(),
+        }
+    }
+
     /// Refill the working list from the Verlet list at the current positions, with `hist` the
-    /// tangential force of every pair of the Verlet list: the pairs whose gap is below the
-    /// margin `ACTIVE_MARGIN · skin` or whose history is not zero.
-    fn set_work_list(&mut self, hist: &[f64]) {
-        self.set_work_list_with(hist, ACTIVE_MARGIN * self.skin);
+    /// tangential force of every pair of the Verlet list and `ph` their physics state (empty
+    /// when the physics is off): the pairs whose gap is below the margin
+    /// `ACTIVE_MARGIN · skin` or whose history is not zero.
+    fn set_work_list(&mut self, hist: &[f64], ph: &[PhysLane]) {
+        self.set_work_list_with(hist, ph, ACTIVE_MARGIN * self.skin);
     }
 
     /// [`Self::set_work_list`] with the margin `margin` (m; [`Self::needs_refresh`] assumes
     /// `ACTIVE_MARGIN · skin`, a larger one is always safe).
-    fn set_work_list_with(&mut self, hist: &[f64], margin: f64) {
+    fn set_work_list_with(&mut self, hist: &[f64], ph: &[PhysLane], margin: f64) {
+        let with_ph = !ph.is_empty();
+        debug_assert!(!with_ph || ph.len() == hist.len());
         let p = &self.particles;
         // First pass: which pairs (so that the arrays get exactly their length).
         self.active_of.clear();
@@ -557,7 +778,8 @@ impl Assembly {
             let dx = (p.x[j] + sx) - p.x[i];
             let dy = (p.y[j] + sy) - p.y[i];
             let reach = q.rsum + margin;
-            if hist[k] != 0.0 || dx * dx + dy * dy < reach * reach {
+            let keep = with_ph && ph[k].keeps();
+            if hist[k] != 0.0 || keep || dx * dx + dy * dy < reach * reach {
                 self.active_of[k] = count;
                 count += 1;
             }
@@ -568,6 +790,7 @@ impl Assembly {
             grp: Vec::with_capacity(lanes / LANES),
             hist: Vec::with_capacity(lanes),
             idx: Vec::with_capacity(lanes),
+            ph: Vec::with_capacity(if with_ph { lanes } else { 0 }),
             chunk_ends: Vec::with_capacity(self.chunk_ends.len()),
             ..WorkList::default()
         };
@@ -576,6 +799,9 @@ impl Assembly {
             while w.hist.len() % LANES != 0 {
                 w.hist.push(0.0);
                 w.idx.push(INACTIVE);
+                if with_ph {
+                    w.ph.push(PhysLane::default());
+                }
             }
         };
         let mut chunk = 0;
@@ -599,6 +825,9 @@ impl Assembly {
                 self.active_of[k] = w.hist.len() as u32;
                 w.hist.push(hist[k]);
                 w.idx.push(k as u32);
+                if with_ph {
+                    w.ph.push(ph[k]);
+                }
             }
         }
         close(&mut w);
@@ -624,7 +853,12 @@ impl Assembly {
     /// Refill the working list at the current positions, keeping the history.
     fn refresh_work_list(&mut self) {
         let hist: Vec<f64> = (0..self.pairs.len()).map(|p| self.hist_of(p)).collect();
-        self.set_work_list(&hist);
+        let ph: Vec<PhysLane> = if self.act.ph.is_empty() {
+            Vec::new()
+        } else {
+            (0..self.pairs.len()).map(|p| self.ph_of(p)).collect()
+        };
+        self.set_work_list(&hist, &ph);
     }
 
     /// Whether motion since the last refresh could have closed the margin of a pair left out
@@ -770,6 +1004,10 @@ impl Assembly {
 
     /// Evaluate forces from the packed copy `hot`, which must match the disc arrays.
     fn evaluate<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
+        // The optional physics: chosen here, once per evaluation.
+        if !self.act.ph.is_empty() {
+            return self.evaluate_physics::<WITH_STRESS>(dt_hist);
+        }
         let k = Kinematics {
             hot: &self.hot,
             wr: &self.wr,
@@ -831,6 +1069,43 @@ impl Assembly {
         acc
     }
 
+    /// [`Self::evaluate`] with the optional physics: on the calling thread, pair forces
+    /// scattered into the disc sums in pair order (so independent of the thread count).
+    fn evaluate_physics<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
+        let k = Kinematics {
+            hot: &self.hot,
+            wr: &self.wr,
+            cell: &self.cell,
+            lvel: &self.lvel,
+            dt: dt_hist,
+            nu_c: self.contact.nu_c,
+            mu: self.contact.mu(),
+        };
+        let c = PhysCoeffs::new(
+            &self.physics,
+            &self.contact,
+            self.thickness,
+            &self.lvel,
+            dt_hist,
+        );
+        let n = self.particles.len();
+        self.disc_sums.clear();
+        self.disc_sums.resize(padded_len(n), DiscSum::default());
+        self.par_forces.clear();
+        let w = &mut self.act;
+        physics::evaluate_physics::<WITH_STRESS>(
+            physics::mode_of(&self.physics),
+            &k,
+            &c,
+            &PhysDiscs::of(&self.particles),
+            &w.grp,
+            &w.chunk_ends,
+            &mut w.hist,
+            &mut w.ph,
+            &mut self.disc_sums,
+        )
+    }
+
     /// One DEM step that ends with the cell matrix `h_new`. Errors if the motion became
     /// non-finite or the cell got too small for its discs.
     pub fn step(&mut self, h_new: &Mat2) -> GmResult<()> {
@@ -847,6 +1122,23 @@ impl Assembly {
 
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
         let n = self.particles.len();
+        if self.disc_sums.len() != padded_len(n) && !self.act.ph.is_empty() {
+            // Fresh from deserialization, with physics: scatter the saved state in pair order.
+            let mut sums = vec![DiscSum::default(); padded_len(n)];
+            let roll = self.physics.rolling.is_some();
+            for (a, &p) in self.act.idx.iter().enumerate() {
+                if p == INACTIVE {
+                    continue;
+                }
+                let q = &self.pairs[p as usize];
+                let (i, j) = (q.i as usize, q.j as usize);
+                let ph = &self.act.ph[a];
+                let f = self.pair_force(p as usize);
+                let r = &self.particles.r;
+                physics::scatter_stored(&mut sums, i, j, [f.fx, f.fy], ph, roll, r[i], r[j]);
+            }
+            self.disc_sums = sums;
+        }
         if self.disc_sums.len() != padded_len(n) {
             // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
             let forces: Vec<PairForce> = self
@@ -976,6 +1268,9 @@ impl Assembly {
                 o[0] += s * f.fx;
                 o[1] += s * f.fy;
                 o[2] += f.ft * self.particles.r[k];
+                if !self.act.ph.is_empty() {
+                    o[2] += s * self.act.ph[(e & !J_ROLE) as usize].m;
+                }
             }
         }
         out
@@ -984,18 +1279,45 @@ impl Assembly {
     /// Branch vector `(dx, dy)` (m), unit normal `(nx, ny)` and forces of pair `k` at the current
     /// positions: the same operations as the contact loop on the same inputs (positions, cell,
     /// `kn`, `rsum`, tangential force), so bitwise what the last evaluation produced.
+    /// With the optional physics on, the forces are those the last evaluation stored (see
+    /// [`physics::stored_force`]).
     fn pair_geometry_force(&self, k: usize) -> ([f64; 4], PairForce) {
         let q = &self.pairs[k];
         let p = &self.particles;
         let (i, j) = (q.i as usize, q.j as usize);
-        pair_state(
+        let (g, f) = pair_state(
             [p.x[i], p.y[i]],
             [p.x[j], p.y[j]],
             self.cell.shift(q.sx, q.sy),
             q.kn,
             q.rsum,
             self.hist_of(k),
+        );
+        if self.act.ph.is_empty() {
+            return (g, f);
+        }
+        let ph = self.ph_of(k);
+        let touch = g[0] * g[0] + g[1] * g[1] < q.rsum * q.rsum;
+        let [fx, fy] = physics::stored_force(g[0], g[1], touch, &ph);
+        let active = touch || ph.bond != 0.0;
+        (
+            g,
+            PairForce {
+                fx,
+                fy,
+                ft: if active { ph.ft } else { 0.0 },
+                fn_: if active { ph.fn_ } else { 0.0 },
+            },
         )
+    }
+
+    /// Whether pair `k` is a contact: it touches, or (with cohesion) it is bonded.
+    fn is_contact(&self, k: usize, f: &PairForce) -> bool {
+        if self.act.ph.is_empty() {
+            f.fn_ > 0.0
+        } else {
+            f.fn_ > 0.0 || self.ph_of(k).bond != 0.0
+        }
     }
 
     /// Forces of pair `k` from its last evaluation (see [`Self::pair_geometry_force`]).
@@ -1008,9 +1330,10 @@ impl Assembly {
         let mu = self.contact.mu();
         for (k, q) in self.pairs.iter().enumerate() {
             let (g, f) = self.pair_geometry_force(k);
-            if f.fn_ <= 0.0 {
+            if !self.is_contact(k, &f) {
                 continue;
             }
+            let ph = self.ph_of(k);
             let (dx, dy) = (g[0], g[1]);
             let d = (dx * dx + dy * dy).sqrt();
             visit(&ContactView {
@@ -1022,7 +1345,9 @@ impl Assembly {
                 ft: f.ft,
                 f: [f.fx, f.fy],
                 kn: q.kn,
-                sliding: f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
+                sliding: ph.bond == 0.0 && f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
+                m_roll: ph.m,
+                bonded: ph.bond != 0.0,
             });
         }
     }
@@ -1047,14 +1372,26 @@ impl Assembly {
         [s[0], s[3], 0.5 * (s[1] + s[2])]
     }
 
-    /// Elastic energy stored in the contact springs, `Σ fn²/(2kn) + ft²/(2kt)` (J).
+    /// Elastic energy stored in the contact springs, `Σ fn²/(2kn) + ft²/(2kt)` (J), plus
+    /// `M²/(2kr)` of the rolling springs. With dashpots the forces include the dashpot part,
+    /// so this is the springs' energy only when the relative motion is at rest.
     pub fn elastic_energy(&self) -> f64 {
         let nu = self.contact.nu_c;
+        let c0 = PhysCoeffs::new(
+            &self.physics,
+            &self.contact,
+            self.thickness,
+            &self.lvel,
+            0.0,
+        );
         let mut e = 0.0;
         self.for_each_contact(|c| {
             e += 0.5 * c.fn_ * c.fn_ / c.kn;
             if nu > 0.0 {
                 e += 0.5 * c.ft * c.ft / (nu * c.kn);
+            }
+            if c.m_roll != 0.0 {
+                e += 0.5 * c.m_roll * c.m_roll / c0.roll_stiffness(c.kn);
             }
         });
         e
@@ -1300,7 +1637,7 @@ mod tests {
         for _ in 0..steps {
             if let Some(m) = margin {
                 let hist: Vec<f64> = (0..a.pairs.len()).map(|p| a.hist_of(p)).collect();
-                a.set_work_list_with(&hist, m);
+                a.set_work_list_with(&hist, &[], m);
             }
             h = rate * h;
             out.push(a.step_with_stress(&h).unwrap().map(f64::to_bits));

@@ -7,8 +7,9 @@
 //! Force on `i` is `−fn·n + ft·t`, on `j` the opposite; the torque on both is `r·ft`.
 //!
 //! The kernel is generic over what it accumulates (`WITH_STRESS`), so an output that is not
-//! asked for costs nothing; a further law (rolling resistance, viscous damping) is another
-//! kernel chosen once per step, with its own history arrays, not a per-contact branch.
+//! asked for costs nothing; the optional physics (rolling resistance, viscous damping,
+//! cohesion) is another kernel ([`super::physics`]) chosen once per step, with its own
+//! per-pair state, not a per-contact branch.
 
 use super::cell::PeriodicCell;
 use super::particles::Particles;
@@ -114,7 +115,7 @@ fn shift_index(sx: i32, sy: i32) -> usize {
 
 /// The image shifts `[H·S, 0, 0]` (m) of the cell by [`shift_index`], as lanes added to
 /// `[x, y, vx, vy]` (codes that no shift in `{−1, 0, 1}²` produces hold zeros).
-fn shift_table(cell: &PeriodicCell) -> Aligned<[[f64; 4]; 16]> {
+pub(crate) fn shift_table(cell: &PeriodicCell) -> Aligned<[[f64; 4]; 16]> {
     let comp = |c: usize| [0, 1, 0, -1][c & 3];
     Aligned(std::array::from_fn(|k| {
         let (sx, sy) = cell.shift(comp(k), comp(k >> 2));
@@ -127,7 +128,7 @@ fn shift_table(cell: &PeriodicCell) -> Aligned<[[f64; 4]; 16]> {
 /// would straddle two cache lines, depending on the caller's stack depth.
 #[derive(Clone, Copy)]
 #[repr(C, align(64))]
-struct Aligned<T>(T);
+pub(crate) struct Aligned<T>(pub(crate) T);
 
 /// Length of the per-disc scratch arrays for `n` discs: a power of two, so that the contact
 /// loop can index them with `k & (len − 1)` and no bounds check. Entries past `n` are unused.
@@ -139,13 +140,13 @@ pub fn padded_len(n: usize) -> usize {
 /// (m, m/s): its branch vector and relative fluctuating velocity (the branch vector is the
 /// same expression as in `Assembly::for_each_contact`).
 #[inline(always)]
-fn relative(a: &HotDisc, b: &HotDisc, shift: &[f64; 4]) -> [f64; 4] {
+pub(crate) fn relative(a: &HotDisc, b: &HotDisc, shift: &[f64; 4]) -> [f64; 4] {
     std::array::from_fn(|k| (b.0[k] + shift[k]) - a.0[k])
 }
 
 /// Unit normal `(nx, ny)` of a branch vector (m) and `|d|` floored at `D_MIN` (m).
 #[inline(always)]
-fn normal(dx: f64, dy: f64) -> (f64, f64, f64) {
+pub(crate) fn normal(dx: f64, dy: f64) -> (f64, f64, f64) {
     let s = (dx * dx + dy * dy).sqrt();
     let d = if s > D_MIN { s } else { D_MIN };
     let inv_d = 1.0 / d;
@@ -154,7 +155,7 @@ fn normal(dx: f64, dy: f64) -> (f64, f64, f64) {
 
 /// Force on `i` `(fx, fy)` (N) from the normal force, tangential force (N) and unit normal.
 #[inline(always)]
-fn force_on_i(fnrm: f64, ft: f64, nx: f64, ny: f64) -> (f64, f64) {
+pub(crate) fn force_on_i(fnrm: f64, ft: f64, nx: f64, ny: f64) -> (f64, f64) {
     (-fnrm * nx - ft * ny, -fnrm * ny + ft * nx)
 }
 

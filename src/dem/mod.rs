@@ -6,6 +6,8 @@
 //! - [`neighbours`]: Verlet list with skin, built with a bin grid in cell coordinates.
 //! - [`contact`]: contact geometry and the linear–Coulomb law over the working pair list (the
 //!   hot loop).
+//! - [`physics`]: the optional contact physics (rolling resistance, viscous damping,
+//!   cohesion), a kernel specialised for the active combination.
 //! - [`assembly`]: state of one RVE and the step that calls the stages in order.
 //! - [`rng`]: a small deterministic generator (bitwise identical on every machine).
 
@@ -15,9 +17,12 @@ pub mod contact;
 pub mod neighbours;
 pub mod params;
 pub mod particles;
+pub mod physics;
 pub mod rng;
 
 pub use assembly::Assembly;
 pub use cell::PeriodicCell;
-pub use params::{ContactParams, IntegrationParams};
+pub use params::{
+    CohesionParams, ContactParams, IntegrationParams, PhysicsParams, RollingParams, ViscousParams,
+};
 pub use particles::Particles;

@@ -193,6 +193,8 @@ pub fn generate(
     let (s, _) = relax(&mut a, 2000, scene.packing.unbalanced_tolerance)?;
     steps += s;
     a.cell.h_ref = a.cell.h;
+    // The optional contact physics starts on the packed state (bonds at its contacts).
+    a.set_physics(scene.physics.clone())?;
     let state = homogenize(&a);
     Ok((
         a,

@@ -1,7 +1,7 @@
 //! What an RVE models: discs, contact law, integration, packing and update settings.
 //! Every struct rejects unknown keys and has the paper's defaults (Table 1).
 
-use crate::dem::{ContactParams, IntegrationParams};
+use crate::dem::{ContactParams, IntegrationParams, PhysicsParams};
 use crate::error::{GmError, GmResult};
 use serde::{Deserialize, Serialize};
 
@@ -193,6 +193,9 @@ pub struct RveScene {
     pub packing: PackingSpec,
     pub update: UpdateSpec,
     pub limits: LimitSpec,
+    /// Optional contact physics (`[rve.physics]`; all off by default), switched on once the
+    /// packing is made (see `dem::PhysicsParams` and docs/physics.md).
+    pub physics: PhysicsParams,
 }
 
 impl RveScene {
@@ -218,6 +221,11 @@ impl RveScene {
         }
         self.contact.validate()?;
         self.integration.validate()?;
+        self.physics.validate(
+            self.contact.ec,
+            p.thickness(),
+            self.integration.skin_factor * p.mean_radius(),
+        )?;
         let k = &self.packing;
         if !(k.p0 > 0.0 && k.p0.is_finite()) {
             return Err(GmError::scene(
