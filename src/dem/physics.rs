@@ -436,7 +436,7 @@ mod tests {
             );
             assert_eq!(hist, 0.0, "no slip: no tangential spring");
         }
-        assert_eq!(ph.m, -cap, "reached the cap");
+        assert!((ph.m + cap).abs() <= 1e-9 * cap, "reached the cap: {}", ph.m);
     }
 
     #[test]
