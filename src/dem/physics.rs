@@ -436,7 +436,11 @@ mod tests {
             );
             assert_eq!(hist, 0.0, "no slip: no tangential spring");
         }
-        assert!((ph.m + cap).abs() <= 1e-9 * cap, "reached the cap: {}", ph.m);
+        assert!(
+            (ph.m + cap).abs() <= 1e-9 * cap,
+            "reached the cap: {}",
+            ph.m
+        );
     }
 
     #[test]

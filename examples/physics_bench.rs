@@ -1,0 +1,252 @@
+//! Cost of the optional contact physics, and "off costs nothing" against today's engine.
+//!
+//! Part 1 (in process): DEM steps/s of one packing under a slow biaxial-like compression, with
+//! each optional part on (rolling, viscous, cohesion, all) and with all off, in interleaved
+//! rounds; the cost of `homogenize` (stress, fabric, coordination with rattlers, ...) per call
+//! beside it.
+//!
+//! Part 2 (through the C ABI, `--baseline LIB`): the same `dem_rve` scene with no physics run
+//! on this build's `libgrainmat.so` (`--current LIB`, default `target/release/libgrainmat.so`)
+//! and on a baseline library built from the engine before the optional physics, both loaded
+//! with `dlopen` into this one process and run in alternation on the same increments. Prints
+//! each one's DEM steps/s, their ratio, and checks the two give bitwise the same states.
+//!
+//! Run (build the baseline once from the commit before the physics, e.g. with `git archive`
+//! into /tmp/gm-base and `cargo build --release --lib` there):
+//! `cargo build --release --lib && cargo run --release --example physics_bench -- \
+//!    --baseline /tmp/gm-base/target/release/libgrainmat.so`
+
+use grainmat::dem::{Assembly, CohesionParams, PhysicsParams, RollingParams, ViscousParams};
+use grainmat::math::Mat2;
+use grainmat::rve::{generate, homogenize, RveScene};
+use std::ffi::{c_char, c_void, CString};
+use std::time::Instant;
+
+fn arg(name: &str) -> Option<String> {
+    let mut it = std::env::args();
+    while let Some(a) = it.next() {
+        if a == name {
+            return it.next();
+        }
+    }
+    None
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+/// Steps/s of `steps` steps of compression along y (1e-5 per step) from `a`.
+fn run_steps(a: &Assembly, steps: usize) -> f64 {
+    let mut a = a.clone();
+    let rate = Mat2::new(1.0, 0.0, 0.0, 1.0 - 1e-5);
+    let mut h = a.cell.h;
+    let t = Instant::now();
+    for _ in 0..steps {
+        h = rate * h;
+        a.step(&h).unwrap();
+    }
+    steps as f64 / t.elapsed().as_secs_f64()
+}
+
+fn variants() -> Vec<(&'static str, PhysicsParams)> {
+    let rolling = Some(RollingParams {
+        beta: 1.0,
+        eta: 0.3,
+    });
+    let viscous = Some(ViscousParams {
+        normal: 0.1,
+        shear: 0.1,
+    });
+    let cohesion = Some(CohesionParams {
+        normal_strength: 2e5,
+        shear_strength: 2e5,
+    });
+    vec![
+        ("off", PhysicsParams::default()),
+        (
+            "rolling",
+            PhysicsParams {
+                rolling: rolling.clone(),
+                ..Default::default()
+            },
+        ),
+        (
+            "viscous",
+            PhysicsParams {
+                viscous: viscous.clone(),
+                ..Default::default()
+            },
+        ),
+        (
+            "cohesion",
+            PhysicsParams {
+                cohesion: cohesion.clone(),
+                ..Default::default()
+            },
+        ),
+        (
+            "all three",
+            PhysicsParams {
+                rolling,
+                viscous,
+                cohesion,
+            },
+        ),
+    ]
+}
+
+/// The few C-ABI entry points the comparison needs, from one dlopen'ed library.
+struct Lib {
+    model_new: unsafe extern "C" fn(*const c_char, *mut *mut c_void) -> u32,
+    init_point: unsafe extern "C" fn(*const c_void, u64, *mut *mut c_void) -> u32,
+    update: unsafe extern "C" fn(*mut c_void, *const f64, *mut f64, *mut f64, *mut f64) -> u32,
+    commit: unsafe extern "C" fn(*mut c_void) -> u32,
+    state: unsafe extern "C" fn(*const c_void, *mut f64, usize, *mut usize) -> u32,
+}
+
+impl Lib {
+    fn open(path: &str) -> Lib {
+        let c = CString::new(path).unwrap();
+        // SAFETY: a NUL-terminated path; RTLD_LOCAL keeps the two libraries' symbols apart.
+        let h = unsafe { libc::dlopen(c.as_ptr(), libc::RTLD_NOW | libc::RTLD_LOCAL) };
+        assert!(!h.is_null(), "cannot dlopen {path}");
+        let sym = |name: &str| {
+            let n = CString::new(name).unwrap();
+            // SAFETY: `h` is a live handle and `n` NUL-terminated.
+            let p = unsafe { libc::dlsym(h, n.as_ptr()) };
+            assert!(!p.is_null(), "{path} has no {name}");
+            p
+        };
+        // SAFETY: the symbols have these signatures (include/grainmat.h).
+        unsafe {
+            Lib {
+                model_new: std::mem::transmute::<*mut c_void, _>(sym("gm_model_new")),
+                init_point: std::mem::transmute::<*mut c_void, _>(sym("gm_init_point")),
+                update: std::mem::transmute::<*mut c_void, _>(sym("gm_update")),
+                commit: std::mem::transmute::<*mut c_void, _>(sym("gm_commit")),
+                state: std::mem::transmute::<*mut c_void, _>(sym("gm_state")),
+            }
+        }
+    }
+
+    fn point(&self, scene: &str) -> *mut c_void {
+        let s = CString::new(scene).unwrap();
+        let (mut m, mut p) = (std::ptr::null_mut(), std::ptr::null_mut());
+        // SAFETY: valid pointers; the model lives as long as the process (not freed).
+        unsafe {
+            assert_eq!((self.model_new)(s.as_ptr(), &mut m), 0, "gm_model_new");
+            assert_eq!((self.init_point)(m, 0, &mut p), 0, "gm_init_point");
+        }
+        p
+    }
+
+    /// Apply `incs` (update + commit each); returns (seconds, DEM steps, final state).
+    fn run(&self, p: *mut c_void, incs: &[[f64; 3]]) -> (f64, f64, Vec<f64>) {
+        let mut st = vec![0.0; 64];
+        let mut n = 0usize;
+        let (mut s, mut d, mut r) = ([0.0; 3], [0.0; 9], 0.0);
+        // SAFETY: `p` is a live point; the buffers have the sizes the header asks for.
+        let steps0 = unsafe {
+            (self.state)(p, st.as_mut_ptr(), st.len(), &mut n);
+            st[12]
+        };
+        let t = Instant::now();
+        for inc in incs {
+            // SAFETY: as above.
+            unsafe {
+                assert_eq!(
+                    (self.update)(p, inc.as_ptr(), s.as_mut_ptr(), d.as_mut_ptr(), &mut r),
+                    0
+                );
+                assert_eq!((self.commit)(p), 0);
+            }
+        }
+        let secs = t.elapsed().as_secs_f64();
+        // SAFETY: as above.
+        unsafe { (self.state)(p, st.as_mut_ptr(), st.len(), &mut n) };
+        st.truncate(n);
+        (secs, st[12] - steps0, st)
+    }
+}
+
+fn main() {
+    let count: usize = arg("--count").map_or(1000, |v| v.parse().unwrap());
+    let steps: usize = arg("--steps").map_or(2000, |v| v.parse().unwrap());
+    let rounds: usize = arg("--rounds").map_or(5, |v| v.parse().unwrap());
+    println!(
+        "# physics_bench: {count} discs, {steps} steps per run, {rounds} interleaved rounds, median"
+    );
+    let mut scene = RveScene::default();
+    scene.particles.count = count;
+    let (base, _) = generate(&scene, &mut |_, _| {}).unwrap();
+    let vs = variants();
+    let packs: Vec<Assembly> = vs
+        .iter()
+        .map(|(_, p)| {
+            let mut a = base.clone();
+            a.set_physics(p.clone()).unwrap();
+            a
+        })
+        .collect();
+    let mut rates = vec![Vec::new(); vs.len()];
+    let mut homog = Vec::new();
+    for _ in 0..rounds {
+        for (k, a) in packs.iter().enumerate() {
+            rates[k].push(run_steps(a, steps));
+        }
+        let t = Instant::now();
+        for _ in 0..20 {
+            std::hint::black_box(homogenize(&base));
+        }
+        homog.push(t.elapsed().as_secs_f64() / 20.0);
+    }
+    let off = median(rates[0].clone());
+    println!("| physics | steps/s | relative to off |\n|---|---|---|");
+    for (k, (name, _)) in vs.iter().enumerate() {
+        let r = median(rates[k].clone());
+        println!("| {name} | {r:.0} | {:.3} |", r / off);
+    }
+    let h = median(homog);
+    println!(
+        "homogenize (stress, fabric, coordination with rattlers, ...): {:.1} µs per call = {:.1} DEM steps",
+        1e6 * h,
+        h * off
+    );
+
+    let Some(baseline) = arg("--baseline") else {
+        println!("(no --baseline LIB: today's engine vs this one skipped)");
+        return;
+    };
+    let current = arg("--current").unwrap_or_else(|| "target/release/libgrainmat.so".into());
+    let (old, new) = (Lib::open(&baseline), Lib::open(&current));
+    let scene =
+        format!("threads = 1\n[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {count}\n");
+    let (po, pn) = (old.point(&scene), new.point(&scene));
+    // Increments of a biaxial-like path, 1e-4 each (10 DEM steps plus relaxation).
+    let incs: Vec<[f64; 3]> = (0..20)
+        .map(|k| [3e-5, -1e-4, 1e-5 * (k % 3) as f64])
+        .collect();
+    let (mut ro, mut rn) = (Vec::new(), Vec::new());
+    for _ in 0..rounds {
+        let (so, no, sto) = old.run(po, &incs);
+        let (sn, nn, stn) = new.run(pn, &incs);
+        assert_eq!(no, nn, "different DEM step counts");
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&sto),
+            bits(&stn),
+            "states differ: off is not today's engine"
+        );
+        ro.push(no / so);
+        rn.push(nn / sn);
+    }
+    let (mo, mn) = (median(ro), median(rn));
+    println!(
+        "C ABI, no physics, {count} discs, {} increments of 1e-4 per round: today's engine {mo:.0} steps/s, \
+         this one {mn:.0} steps/s, ratio {:.3} (states bitwise equal)",
+        incs.len(),
+        mn / mo
+    );
+}
