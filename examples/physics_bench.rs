@@ -97,13 +97,19 @@ fn variants() -> Vec<(&'static str, PhysicsParams)> {
     ]
 }
 
+type ModelNew = unsafe extern "C" fn(*const c_char, *mut *mut c_void) -> u32;
+type InitPoint = unsafe extern "C" fn(*const c_void, u64, *mut *mut c_void) -> u32;
+type Update = unsafe extern "C" fn(*mut c_void, *const f64, *mut f64, *mut f64, *mut f64) -> u32;
+type Commit = unsafe extern "C" fn(*mut c_void) -> u32;
+type State = unsafe extern "C" fn(*const c_void, *mut f64, usize, *mut usize) -> u32;
+
 /// The few C-ABI entry points the comparison needs, from one dlopen'ed library.
 struct Lib {
-    model_new: unsafe extern "C" fn(*const c_char, *mut *mut c_void) -> u32,
-    init_point: unsafe extern "C" fn(*const c_void, u64, *mut *mut c_void) -> u32,
-    update: unsafe extern "C" fn(*mut c_void, *const f64, *mut f64, *mut f64, *mut f64) -> u32,
-    commit: unsafe extern "C" fn(*mut c_void) -> u32,
-    state: unsafe extern "C" fn(*const c_void, *mut f64, usize, *mut usize) -> u32,
+    model_new: ModelNew,
+    init_point: InitPoint,
+    update: Update,
+    commit: Commit,
+    state: State,
 }
 
 impl Lib {
@@ -122,11 +128,11 @@ impl Lib {
         // SAFETY: the symbols have these signatures (include/grainmat.h).
         unsafe {
             Lib {
-                model_new: std::mem::transmute::<*mut c_void, _>(sym("gm_model_new")),
-                init_point: std::mem::transmute::<*mut c_void, _>(sym("gm_init_point")),
-                update: std::mem::transmute::<*mut c_void, _>(sym("gm_update")),
-                commit: std::mem::transmute::<*mut c_void, _>(sym("gm_commit")),
-                state: std::mem::transmute::<*mut c_void, _>(sym("gm_state")),
+                model_new: std::mem::transmute::<*mut c_void, ModelNew>(sym("gm_model_new")),
+                init_point: std::mem::transmute::<*mut c_void, InitPoint>(sym("gm_init_point")),
+                update: std::mem::transmute::<*mut c_void, Update>(sym("gm_update")),
+                commit: std::mem::transmute::<*mut c_void, Commit>(sym("gm_commit")),
+                state: std::mem::transmute::<*mut c_void, State>(sym("gm_state")),
             }
         }
     }

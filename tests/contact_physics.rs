@@ -677,8 +677,10 @@ fn bad_physics_values_are_refused_with_the_state_untouched() {
         let e = a.set_physics(p.clone()).unwrap_err();
         assert!(e.message.contains("physics."), "{}", e.message);
         assert_eq!(serde_json::to_string(&a).unwrap(), before);
-        let mut scene = RveScene::default();
-        scene.physics = p;
+        let scene = RveScene {
+            physics: p,
+            ..Default::default()
+        };
         assert!(scene.validate().is_err());
     }
     // A scene table with an unknown key is refused by name.

@@ -399,7 +399,7 @@ fn decode_physics(hist: &mut Vec<f64>, m: usize) -> Result<(PhysicsParams, Vec<P
         ));
     }
     let mode = block[2];
-    if !(mode >= 1.0 && mode <= 7.0 && mode.fract() == 0.0) {
+    if !((1.0..=7.0).contains(&mode) && mode.fract() == 0.0) {
         return Err(format!("physics block with combination {mode}"));
     }
     let mode = mode as u8;
