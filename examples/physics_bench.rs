@@ -8,7 +8,8 @@
 //! Part 2 (through the C ABI, `--baseline LIB`): the same `dem_rve` scene with no physics run
 //! on this build's `libgrainmat.so` (`--current LIB`, default `target/release/libgrainmat.so`)
 //! and on a baseline library built from the engine before the optional physics, both loaded
-//! with `dlopen` into this one process and run in alternation on the same increments. Prints
+//! with `dlopen` into this one process and run in alternation (which one goes first alternates
+//! from round to round) on the same increments. Prints
 //! each one's DEM steps/s, their ratio, and checks the two give bitwise the same states.
 //!
 //! Run (build the baseline once from the commit before the physics, e.g. with `git archive`
@@ -230,14 +231,21 @@ fn main() {
     let scene =
         format!("threads = 1\n[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {count}\n");
     let (po, pn) = (old.point(&scene), new.point(&scene));
-    // Increments of a biaxial-like path, 1e-4 each (10 DEM steps plus relaxation).
-    let incs: Vec<[f64; 3]> = (0..20)
+    // Increments of a biaxial-like path, 1e-4 each (10 DEM steps plus relaxation); the path
+    // goes on from round to round, the same for both.
+    let incs: Vec<[f64; 3]> = (0..60)
         .map(|k| [3e-5, -1e-4, 1e-5 * (k % 3) as f64])
         .collect();
     let (mut ro, mut rn) = (Vec::new(), Vec::new());
-    for _ in 0..rounds {
-        let (so, no, sto) = old.run(po, &incs);
-        let (sn, nn, stn) = new.run(pn, &incs);
+    for round in 0..rounds {
+        // Alternate which library goes first, so that an order effect cancels.
+        let ((so, no, sto), (sn, nn, stn)) = if round % 2 == 0 {
+            let o = old.run(po, &incs);
+            (o, new.run(pn, &incs))
+        } else {
+            let n = new.run(pn, &incs);
+            (old.run(po, &incs), n)
+        };
         assert_eq!(no, nn, "different DEM step counts");
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(
@@ -248,11 +256,15 @@ fn main() {
         ro.push(no / so);
         rn.push(nn / sn);
     }
+    let ratios: Vec<f64> = ro.iter().zip(&rn).map(|(o, n)| n / o).collect();
+    let (lo, hi) = ratios
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(l, h), r| (l.min(*r), h.max(*r)));
     let (mo, mn) = (median(ro), median(rn));
     println!(
         "C ABI, no physics, {count} discs, {} increments of 1e-4 per round: today's engine {mo:.0} steps/s, \
-         this one {mn:.0} steps/s, ratio {:.3} (states bitwise equal)",
+         this one {mn:.0} steps/s; this / today per round: median {:.3} (range {lo:.3}–{hi:.3}); states bitwise equal",
         incs.len(),
-        mn / mo
+        median(ratios.clone())
     );
 }
