@@ -1,7 +1,8 @@
 //! Cost of the optional contact physics, and "off costs nothing" against today's engine.
 //!
 //! Part 1 (in process): DEM steps/s of one packing under a slow biaxial-like compression, with
-//! each optional part on (rolling, viscous, cohesion, all) and with all off, in interleaved
+//! each optional part on (rolling, viscous, cohesion, all), with all off, and with the physics
+//! kernel's loop running with all parts off, in interleaved
 //! rounds; the cost of `homogenize` (stress, fabric, coordination with rattlers, ...) per call
 //! beside it.
 //!
@@ -189,7 +190,8 @@ fn main() {
     scene.particles.count = count;
     let (base, _) = generate(&scene, &mut |_, _| {}).unwrap();
     let vs = variants();
-    let packs: Vec<Assembly> = vs
+    let mut vs = vs;
+    let mut packs: Vec<Assembly> = vs
         .iter()
         .map(|(_, p)| {
             let mut a = base.clone();
@@ -197,6 +199,12 @@ fn main() {
             a
         })
         .collect();
+    // The physics kernel's loop with every part off (the same law as the plain kernel,
+    // bitwise): what leaving the vectorised kernel costs by itself.
+    let mut general = base.clone();
+    general.use_general_physics_loop();
+    packs.push(general);
+    vs.push(("physics loop, all off", PhysicsParams::default()));
     let mut rates = vec![Vec::new(); vs.len()];
     let mut homog = Vec::new();
     for _ in 0..rounds {
