@@ -688,3 +688,40 @@ fn bad_physics_values_are_refused_with_the_state_untouched() {
         .unwrap_err();
     assert!(e.to_string().contains("mu"), "{e}");
 }
+
+#[test]
+fn a_material_scene_asks_for_the_physics_and_its_points_save_and_load_it() {
+    let with = "[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = 150\n\
+                [law.rve.physics.rolling]\nbeta = 1.0\neta = 0.3\n\
+                [law.rve.physics.cohesion]\nnormal_strength = 2e5\nshear_strength = 2e5\n";
+    let without = "[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = 150\n";
+    let run = |text: &str| {
+        let model = grainmat::material::model_from_text(text).unwrap();
+        let mut p = model.init_point(0).unwrap();
+        let de = [2e-4, 2e-4, 0.0];
+        let mut s = [0.0; 3];
+        for _ in 0..5 {
+            s = p.update(&de).unwrap().stress;
+            p.commit();
+        }
+        // Saved and loaded, the point goes on bitwise as the original.
+        let payload = p.save_payload().unwrap();
+        let mut q = model.load_point(&payload).unwrap();
+        let (a, b) = (p.update(&de).unwrap(), q.update(&de).unwrap());
+        for k in 0..3 {
+            assert_eq!(a.stress[k].to_bits(), b.stress[k].to_bits());
+        }
+        (s, payload)
+    };
+    let (s_with, payload_with) = run(with);
+    let (s_without, payload_without) = run(without);
+    // Extension by 1e-3 from 300 kPa: with rolling springs and bonds the response differs
+    // from the plain one (the scene's physics is in force).
+    assert_ne!(s_with, s_without);
+    // The saved state carries its own physics (it is longer by the physics block) and loads
+    // into a model whose scene has none.
+    let plain_model = grainmat::material::model_from_text(without).unwrap();
+    let mut q = plain_model.load_point(&payload_with).unwrap();
+    q.update(&[1e-4, 1e-4, 0.0]).unwrap();
+    assert!(payload_with.len() > payload_without.len());
+}
