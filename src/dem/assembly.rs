@@ -688,33 +688,36 @@ impl Assembly {
     /// over to the new list, rebuild the adjacency. Forces must be re-evaluated after it.
     pub fn rebuild(&mut self) -> GmResult<()> {
         let jumps = wrap_into_cell(&mut self.particles, &self.cell);
-        let mut old: HashMap<(u32, u32, i32, i32), (f64, PhysLane)> = HashMap::new();
+        // Lane in the working list of every pair that carries state, by its key after wrapping.
+        let mut old: HashMap<(u32, u32, i32, i32), u32> = HashMap::new();
         let with_ph = !self.act.ph.is_empty();
         for (a, (&h, &p)) in self.act.hist.iter().zip(&self.act.idx).enumerate() {
-            let ph = if with_ph {
-                self.act.ph[a]
-            } else {
-                PhysLane::default()
-            };
-            if h != 0.0 || (with_ph && (ph.keeps() || ph.fn_ != 0.0 || ph.ft != 0.0)) {
+            let carries = h != 0.0
+                || (with_ph && {
+                    let ph = &self.act.ph[a];
+                    ph.keeps() || ph.fn_ != 0.0 || ph.ft != 0.0
+                });
+            if carries {
                 let q = &self.pairs[p as usize];
                 let wi = jumps[q.i as usize];
                 let wj = jumps[q.j as usize];
                 old.insert(
                     (q.i, q.j, q.sx + wj[0] - wi[0], q.sy + wj[1] - wi[1]),
-                    (h, ph),
+                    a as u32,
                 );
             }
         }
         let pairs = build_pairs(&self.particles, &self.cell, self.skin, self.contact.ec)?;
-        let carried = |q: &Pair| {
-            old.get(&(q.i, q.j, q.sx, q.sy))
-                .copied()
-                .unwrap_or_default()
-        };
-        let hist: Vec<f64> = pairs.iter().map(|q| carried(q).0).collect();
+        let lane = |q: &Pair| old.get(&(q.i, q.j, q.sx, q.sy)).map(|&a| a as usize);
+        let hist: Vec<f64> = pairs
+            .iter()
+            .map(|q| lane(q).map_or(0.0, |a| self.act.hist[a]))
+            .collect();
         let ph: Vec<PhysLane> = if with_ph {
-            pairs.iter().map(|q| carried(q).1).collect()
+            pairs
+                .iter()
+                .map(|q| lane(q).map_or(PhysLane::default(), |a| self.act.ph[a]))
+                .collect()
         } else {
             Vec::new()
         };
@@ -1071,6 +1074,7 @@ impl Assembly {
 
     /// [`Self::evaluate`] with the optional physics: on the calling thread, pair forces
     /// scattered into the disc sums in pair order (so independent of the thread count).
+    #[inline(never)]
     fn evaluate_physics<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
         let k = Kinematics {
             hot: &self.hot,
@@ -1260,6 +1264,7 @@ impl Assembly {
     pub fn net_forces(&self) -> Vec<[f64; 3]> {
         let n = self.particles.len();
         let mut out = vec![[0.0; 3]; n];
+        let with_ph = !self.act.ph.is_empty();
         for (k, o) in out.iter_mut().enumerate() {
             let (start, adj) = (&self.act.adj_start, &self.act.adj);
             for &e in &adj[start[k] as usize..start[k + 1] as usize] {
@@ -1268,7 +1273,7 @@ impl Assembly {
                 o[0] += s * f.fx;
                 o[1] += s * f.fy;
                 o[2] += f.ft * self.particles.r[k];
-                if !self.act.ph.is_empty() {
+                if with_ph {
                     o[2] += s * self.act.ph[(e & !J_ROLE) as usize].m;
                 }
             }
@@ -1282,20 +1287,17 @@ impl Assembly {
     /// With the optional physics on, the forces are those the last evaluation stored (see
     /// [`physics::stored_force`]).
     fn pair_geometry_force(&self, k: usize) -> ([f64; 4], PairForce) {
-        let q = &self.pairs[k];
-        let p = &self.particles;
-        let (i, j) = (q.i as usize, q.j as usize);
-        let (g, f) = pair_state(
-            [p.x[i], p.y[i]],
-            [p.x[j], p.y[j]],
-            self.cell.shift(q.sx, q.sy),
-            q.kn,
-            q.rsum,
-            self.hist_of(k),
-        );
+        let (g, f) = self.plain_geometry_force(k);
         if self.act.ph.is_empty() {
             return (g, f);
         }
+        self.physics_force(k, g)
+    }
+
+    /// The stored forces of pair `k` with branch and normal `g` (physics on; out of line).
+    #[inline(never)]
+    fn physics_force(&self, k: usize, g: [f64; 4]) -> ([f64; 4], PairForce) {
+        let q = &self.pairs[k];
         let ph = self.ph_of(k);
         let touch = g[0] * g[0] + g[1] * g[1] < q.rsum * q.rsum;
         let [fx, fy] = physics::stored_force(g[0], g[1], touch, &ph);
@@ -1308,6 +1310,22 @@ impl Assembly {
                 ft: if active { ph.ft } else { 0.0 },
                 fn_: if active { ph.fn_ } else { 0.0 },
             },
+        )
+    }
+
+    /// [`Self::pair_geometry_force`] of the plain law (physics off).
+    #[inline]
+    fn plain_geometry_force(&self, k: usize) -> ([f64; 4], PairForce) {
+        let q = &self.pairs[k];
+        let p = &self.particles;
+        let (i, j) = (q.i as usize, q.j as usize);
+        pair_state(
+            [p.x[i], p.y[i]],
+            [p.x[j], p.y[j]],
+            self.cell.shift(q.sx, q.sy),
+            q.kn,
+            q.rsum,
+            self.hist_of(k),
         )
     }
 
@@ -1327,6 +1345,39 @@ impl Assembly {
 
     /// Visit every touching pair in list order.
     pub fn for_each_contact(&self, mut visit: impl FnMut(&ContactView)) {
+        let mu = self.contact.mu();
+        if self.act.ph.is_empty() {
+            // Physics off: the plain law's loop, nothing more per contact.
+            for (k, q) in self.pairs.iter().enumerate() {
+                let (g, f) = self.plain_geometry_force(k);
+                if f.fn_ <= 0.0 {
+                    continue;
+                }
+                let (dx, dy) = (g[0], g[1]);
+                let d = (dx * dx + dy * dy).sqrt();
+                visit(&ContactView {
+                    i: q.i as usize,
+                    j: q.j as usize,
+                    d: [dx, dy],
+                    n: [dx / d, dy / d],
+                    fn_: f.fn_,
+                    ft: f.ft,
+                    f: [f.fx, f.fy],
+                    kn: q.kn,
+                    sliding: f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
+                    m_roll: 0.0,
+                    bonded: false,
+                });
+            }
+            return;
+        }
+        self.for_each_contact_physics(&mut visit);
+    }
+
+    /// [`Self::for_each_contact`] with the optional physics on (kept out of line, so that the
+    /// plain loop compiles as before).
+    #[inline(never)]
+    fn for_each_contact_physics(&self, visit: &mut dyn FnMut(&ContactView)) {
         let mu = self.contact.mu();
         for (k, q) in self.pairs.iter().enumerate() {
             let (g, f) = self.pair_geometry_force(k);

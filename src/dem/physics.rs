@@ -31,7 +31,7 @@
 //! its results do not depend on the thread count either.
 
 use super::contact::{
-    force_on_i, normal, relative, shift_table, DiscSum, Kinematics, PairChunk, LANES,
+    force_on_i, masked, normal, relative, shift_table, DiscSum, Kinematics, PairChunk, LANES,
 };
 use super::params::{ContactParams, PhysicsParams};
 use super::particles::Particles;
@@ -170,13 +170,11 @@ fn law_pair<const ROLL: bool, const VISC: bool, const BOND: bool>(
     hist: &mut f64,
     ph: &mut PhysLane,
 ) -> [f64; 2] {
+    // Branch-free except for the bond's state (a pair's bond flag rarely changes, so that
+    // branch is predictable): every lane runs the law, and the lanes that neither touch nor
+    // are bonded get zero force and state by masks, as in the plain kernel.
     let [dx, dy, dvx, dvy] = rel;
     let mut bonded = BOND && ph.bond != 0.0;
-    if !(touch || bonded) {
-        *hist = 0.0;
-        *ph = PhysLane::default();
-        return [0.0, 0.0];
-    }
     let [l00, l01, l10, l11] = c.l;
     let (nx, ny, d) = normal(dx, dy);
     let mut fnrm = kn * (rsum - d);
@@ -198,28 +196,32 @@ fn law_pair<const ROLL: bool, const VISC: bool, const BOND: bool>(
         ph.bond = 0.0;
     }
     if !bonded {
-        if !touch {
-            *hist = 0.0;
-            *ph = PhysLane::default();
-            return [0.0, 0.0];
-        }
-        if VISC && fnrm < 0.0 {
-            fnrm = 0.0;
+        if VISC {
+            fnrm = if fnrm < 0.0 { 0.0 } else { fnrm };
         }
         let cap = c.mu * fnrm;
-        if ft.abs() > cap {
-            ft = cap.copysign(ft);
-            spring = if VISC { ft - ct * vt } else { ft };
+        let t = if ft < -cap { -cap } else { ft };
+        let t = if t > cap { cap } else { t };
+        if VISC {
+            spring = if t != ft { t - ct * vt } else { spring };
+        } else {
+            spring = t;
         }
+        ft = t;
     }
+    let active = touch || bonded;
     if ROLL {
         let rbar = kn * c.inv_2ec;
         let kr = c.roll_k * kn * rbar * rbar;
         let m = ph.m - kr * dom * c.dt;
-        let cap = c.eta * rbar * fnrm.max(0.0);
-        ph.m = if m.abs() > cap { cap.copysign(m) } else { m };
+        let cap = c.eta * rbar * if fnrm > 0.0 { fnrm } else { 0.0 };
+        let m = if m < -cap { -cap } else { m };
+        let m = if m > cap { cap } else { m };
+        ph.m = masked(m, active);
     }
-    *hist = spring;
+    let fnrm = masked(fnrm, active);
+    let ft = masked(ft, active);
+    *hist = masked(spring, active);
     ph.fn_ = fnrm;
     ph.ft = ft;
     let (fx, fy) = force_on_i(fnrm, ft, nx, ny);
