@@ -7,9 +7,9 @@ use grainmat::capi::safe::last_error;
 use grainmat::capi::*;
 use std::ffi::CString;
 
-/// Index of a DEM state variable (`grainmat::material::dem::STATE_NAMES`).
+/// Index of a DEM state variable (`grainmat::material::dem_rve::STATE_NAMES`).
 pub fn state_index(name: &str) -> usize {
-    grainmat::material::dem::STATE_NAMES
+    grainmat::material::dem_rve::STATE_NAMES
         .iter()
         .position(|n| *n == name)
         .unwrap_or_else(|| panic!("no state variable {name}"))
