@@ -130,6 +130,7 @@ impl DemRve {
                 strain: [0.0; 3],
                 homog: h,
             }),
+            pending: None,
         }
     }
 }
@@ -152,7 +153,9 @@ struct DemState {
     /// Accumulated applied strain (Voigt, engineering shear).
     strain: Voigt,
     homog: Homogenized,
-    /// DEM step count of the assembly when the point was created.
+    /// DEM step count of the assembly when the point was created, plus the steps of the
+    /// earlier links of warm-started updates (so `assembly.steps − steps0`, the `dem_steps`
+    /// state variable, grows by exactly the steps of each update).
     steps0: u64,
 }
 
@@ -161,6 +164,25 @@ struct DemPoint {
     tangent: TangentKind,
     perturbation: f64,
     states: super::Staged<DemState>,
+    /// The pending trial's increment (the strain it was deformed by from the committed state)
+    /// and its unbalanced-force ratio after relaxation; `None` without a pending update.
+    pending: Option<Pending>,
+}
+
+#[derive(Clone, Copy)]
+struct Pending {
+    increment: Voigt,
+    unbalanced: f64,
+}
+
+/// Where an update starts.
+enum Start {
+    /// The committed state, deformed by the whole increment.
+    Cold,
+    /// The pending trial, deformed by this difference of the increments.
+    Warm(Voigt),
+    /// The pending trial as it is (the increments are equal, or closer than `warm_skip`).
+    Reuse,
 }
 
 impl DemPoint {
@@ -168,15 +190,70 @@ impl DemPoint {
         self.states.latest()
     }
 
+    /// Where an update starts (docs/engine.md, "Warm start"): cold (the committed state
+    /// deformed by the whole increment) unless `rve.update.warm_start > 0` and an update is
+    /// pending whose increment is close to `dstrain`.
+    fn start(&self, dstrain: &Voigt) -> Start {
+        let (Some(pending), Some(_)) = (&self.pending, &self.states.trial) else {
+            return Start::Cold;
+        };
+        if self.spec.warm_start <= 0.0 {
+            return Start::Cold;
+        }
+        let diff = [
+            dstrain[0] - pending.increment[0],
+            dstrain[1] - pending.increment[1],
+            dstrain[2] - pending.increment[2],
+        ];
+        let dmax = diff.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        let gmax = dstrain.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if dmax == 0.0 || dmax <= self.spec.warm_skip {
+            Start::Reuse
+        } else if dmax <= self.spec.warm_start * gmax {
+            Start::Warm(diff)
+        } else {
+            Start::Cold
+        }
+    }
+
     /// Update with an explicit tangent kind.
     pub fn update_kind(&mut self, dstrain: &Voigt, kind: TangentKind) -> GmResult<Response> {
         check_increment(dstrain, self.spec.max_increment)?;
-        let mut trial = self.states.committed.clone();
-        let out = strain_update(&mut trial.assembly, dstrain, 0.0, &self.spec)?;
-        for k in 0..3 {
-            trial.strain[k] += dstrain[k];
-        }
-        trial.homog = homogenize(&trial.assembly);
+        let (trial, increment, unbalanced) = match self.start(dstrain) {
+            Start::Cold => {
+                let mut trial = self.states.committed.clone();
+                let out = strain_update(&mut trial.assembly, dstrain, 0.0, &self.spec)?;
+                for k in 0..3 {
+                    trial.strain[k] += dstrain[k];
+                }
+                trial.homog = homogenize(&trial.assembly);
+                (trial, *dstrain, out.unbalanced)
+            }
+            Start::Warm(diff) => {
+                let prev = self.states.trial.as_ref().expect("start() checked the trial");
+                let mut trial = prev.clone();
+                let out = strain_update(&mut trial.assembly, &diff, 0.0, &self.spec)?;
+                let c = &self.states.committed;
+                for k in 0..3 {
+                    trial.strain[k] = c.strain[k] + dstrain[k];
+                }
+                trial.homog = homogenize(&trial.assembly);
+                // `dem_steps` (assembly steps − steps0) of a trial is the committed count plus
+                // the steps of the update that made it: the earlier links of a warm chain were
+                // counted by the updates that made them.
+                trial.steps0 = prev.assembly.steps - (c.assembly.steps - c.steps0);
+                (trial, *dstrain, out.unbalanced)
+            }
+            Start::Reuse => {
+                let prev = self.states.trial.as_ref().expect("start() checked the trial");
+                let pending = self.pending.as_ref().expect("start() checked the pending update");
+                let mut trial = prev.clone();
+                // no DEM step: the count of this update is zero
+                let c = &self.states.committed;
+                trial.steps0 = prev.assembly.steps - (c.assembly.steps - c.steps0);
+                (trial, pending.increment, pending.unbalanced)
+            }
+        };
         let stress = trial.homog.stress;
         if !crate::math::all_finite(&stress) {
             return Err(GmError::rve("RVE stress became non-finite"));
@@ -191,13 +268,17 @@ impl DemPoint {
         if gmax > self.spec.soft_increment {
             step_ratio = step_ratio.min(self.spec.soft_increment / gmax);
         }
-        if out.unbalanced > self.spec.unbalanced_limit {
+        if unbalanced > self.spec.unbalanced_limit {
             step_ratio = step_ratio.min(0.5);
         }
         if trial.homog.contacts == 0 {
             step_ratio = step_ratio.min(0.5);
         }
         self.states.trial = Some(trial);
+        self.pending = Some(Pending {
+            increment,
+            unbalanced,
+        });
         Ok(Response {
             stress,
             tangent,
@@ -250,9 +331,11 @@ impl MaterialPoint for DemPoint {
     }
     fn commit(&mut self) {
         self.states.commit();
+        self.pending = None;
     }
     fn revert(&mut self) {
         self.states.revert();
+        self.pending = None;
     }
     fn state(&self) -> Vec<f64> {
         let s = self.latest();

@@ -130,6 +130,15 @@ pub struct UpdateSpec {
     pub soft_increment: f64,
     /// Increments with a component above this are refused (invalid input).
     pub max_increment: f64,
+    /// Warm start of a material point's repeated updates (`dem_rve` law only; 0 = off, the
+    /// default): an update whose increment differs from the pending trial's by at most
+    /// `warm_start · |Δε|max` (largest component) deforms that trial by the difference
+    /// instead of the committed state by the whole increment. docs/engine.md, "Warm start".
+    pub warm_start: f64,
+    /// With `warm_start > 0`: an update whose increment differs from the pending trial's by at
+    /// most this strain (largest component; 0 = never, the default) takes no DEM step and
+    /// returns the trial as it is.
+    pub warm_skip: f64,
 }
 
 impl Default for UpdateSpec {
@@ -141,6 +150,8 @@ impl Default for UpdateSpec {
             unbalanced_limit: 0.2,
             soft_increment: 0.02,
             max_increment: 0.2,
+            warm_start: 0.0,
+            warm_skip: 0.0,
         }
     }
 }
@@ -241,6 +252,12 @@ impl RveScene {
             return Err(GmError::scene(
                 "rve.update.max_strain_per_step must be in (0, 1e-2)",
             ));
+        }
+        if !(u.warm_start >= 0.0 && u.warm_start <= 1.0) {
+            return Err(GmError::scene("rve.update.warm_start must be in [0, 1]"));
+        }
+        if !(u.warm_skip >= 0.0 && u.warm_skip < 1e-3) {
+            return Err(GmError::scene("rve.update.warm_skip must be in [0, 1e-3)"));
         }
         if !(u.soft_increment > 0.0 && u.max_increment >= u.soft_increment) {
             return Err(GmError::scene(
