@@ -16,7 +16,11 @@ fn model(warm_start: f64, warm_skip: f64) -> Box<dyn Model> {
 }
 
 fn dem_steps(m: &dyn Model, p: &dyn MaterialPoint) -> f64 {
-    let k = m.state_names().iter().position(|n| *n == "dem_steps").unwrap();
+    let k = m
+        .state_names()
+        .iter()
+        .position(|n| *n == "dem_steps")
+        .unwrap();
     p.state()[k]
 }
 
@@ -130,7 +134,8 @@ fn commit_of_a_warm_trial_counts_each_update_once_and_saves_and_loads() {
     let warm = model(0.5, 0.0);
     let mut p = loaded_point(warm.as_ref());
     let names = warm.state_names();
-    let at = |p: &dyn MaterialPoint, n: &str| p.state()[names.iter().position(|x| *x == n).unwrap()];
+    let at =
+        |p: &dyn MaterialPoint, n: &str| p.state()[names.iter().position(|x| *x == n).unwrap()];
     let committed = p.save_payload().unwrap();
     let base = at(p.as_ref(), "dem_steps");
     let strain0 = [
@@ -254,7 +259,11 @@ fn warm_skip_returns_the_trial_without_a_dem_step() {
     let r2 = p.update(&tiny).unwrap();
     assert_eq!(r2.stress, r1.stress);
     assert_eq!(dem_steps(m.as_ref(), p.as_ref()) - base, 0.0);
-    let k = m.state_names().iter().position(|n| *n == "dem_steps").unwrap();
+    let k = m
+        .state_names()
+        .iter()
+        .position(|n| *n == "dem_steps")
+        .unwrap();
     let st2 = p.state();
     for i in 0..st1.len() {
         if i != k {
@@ -266,4 +275,50 @@ fn warm_skip_returns_the_trial_without_a_dem_step() {
     let r3 = p.update(&more).unwrap();
     assert_ne!(r3.stress, r1.stress);
     assert!(dem_steps(m.as_ref(), p.as_ref()) - base > 0.0);
+}
+
+/// The `paper-fast` host preset is `paper-2013` with exactly the cost levers changed, and its
+/// material scene (with the warm-start key) is one the plugin accepts.
+#[test]
+fn paper_fast_preset_is_paper_2013_plus_the_levers() {
+    let parse = |t: &str| -> toml::Table { toml::from_str(t).unwrap() };
+    let mut reference = parse(include_str!("../examples/biaxial/presets/paper-2013.toml"));
+    let fast = parse(include_str!("../examples/biaxial/presets/paper-fast.toml"));
+    let set = |t: &mut toml::Table, path: &[&str], v: toml::Value| {
+        let mut cur = t;
+        for p in &path[..path.len() - 1] {
+            cur = cur
+                .entry(p.to_string())
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .unwrap();
+        }
+        cur.insert(path[path.len() - 1].to_string(), v);
+    };
+    use toml::Value as V;
+    set(&mut reference, &["loading", "increment"], V::Float(1e-3));
+    set(&mut reference, &["solver", "tolerance"], V::Float(3e-3));
+    set(
+        &mut reference,
+        &["output", "ellipticity_every"],
+        V::Integer(0),
+    );
+    set(
+        &mut reference,
+        &["material", "law", "rve", "update", "warm_start"],
+        V::Float(0.5),
+    );
+    set(&mut reference, &["title"], fast["title"].clone());
+    assert_eq!(reference, fast);
+    // the material scene parses and validates (without packing the 2000-disc RVE)
+    let material = toml::to_string(fast["material"].as_table().unwrap()).unwrap();
+    let scene: grainmat::material::MaterialScene = grainmat::error::parse_scene(&material).unwrap();
+    match &scene.law {
+        grainmat::material::LawScene::DemRve(p) => {
+            p.rve.validate().unwrap();
+            assert_eq!(p.rve.update.warm_start, 0.5);
+            assert_eq!(p.rve.particles.count, 2000);
+        }
+        _ => panic!("paper-fast is a dem_rve scene"),
+    }
 }

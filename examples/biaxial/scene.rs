@@ -287,6 +287,7 @@ pub struct Scene {
 /// Built-in presets (the files in examples/biaxial/presets/).
 pub const PRESETS: &[(&str, &str)] = &[
     ("paper-2013", include_str!("presets/paper-2013.toml")),
+    ("paper-fast", include_str!("presets/paper-fast.toml")),
     ("fast", include_str!("presets/fast.toml")),
     ("fast-seeded", include_str!("presets/fast-seeded.toml")),
     ("fast-switch", include_str!("presets/fast-switch.toml")),

@@ -435,6 +435,74 @@ fn host_sweeps(full: bool) -> Vec<Sweep> {
             .collect(),
         r,
     );
+    // Cost levers (docs/engine.md, "Warm start"): the reference is the cold update (off).
+    let ws = "material.law.rve.update.warm_start";
+    knob(
+        "warm_start",
+        [0.0, 0.1, 0.3, 0.5, 1.0]
+            .iter()
+            .map(|&w| (w.to_string(), vec![(ws, V::Float(w))]))
+            .collect(),
+        0,
+    );
+    knob(
+        "warm_skip",
+        [0.0, 1e-6, 3e-6, 1e-5]
+            .iter()
+            .map(|&k| {
+                (
+                    if k == 0.0 {
+                        "cold".to_string()
+                    } else {
+                        format!("{k:e}")
+                    },
+                    if k == 0.0 {
+                        vec![(ws, V::Float(0.0))]
+                    } else {
+                        vec![
+                            (ws, V::Float(0.5)),
+                            ("material.law.rve.update.warm_skip", V::Float(k)),
+                        ]
+                    },
+                )
+            })
+            .collect(),
+        0,
+    );
+    knob(
+        "stagnation",
+        [2i64, 3, 4, 6]
+            .iter()
+            .map(|&n| (n.to_string(), vec![("solver.stagnation", V::Integer(n))]))
+            .collect(),
+        3,
+    );
+    knob(
+        "relax_max_steps",
+        [100i64, 200, 400]
+            .iter()
+            .map(|&n| {
+                (
+                    n.to_string(),
+                    vec![("material.law.rve.update.relax_max_steps", V::Integer(n))],
+                )
+            })
+            .collect(),
+        2,
+    );
+    // The levers of the `paper-fast` preset together, against the base preset.
+    knob(
+        "levers",
+        vec![
+            ("base".into(), vec![]),
+            ("warm 0.5".into(), vec![(ws, V::Float(0.5))]),
+            (
+                "warm 0.5 + tolerance 3e-3".into(),
+                vec![(ws, V::Float(0.5)), ("solver.tolerance", V::Float(3e-3))],
+            ),
+        ],
+        0,
+    );
     let sizes: Vec<i64> = if full {
         vec![150, 400, 1000, 2000]
     } else {

@@ -230,7 +230,11 @@ impl DemPoint {
                 (trial, *dstrain, out.unbalanced)
             }
             Start::Warm(diff) => {
-                let prev = self.states.trial.as_ref().expect("start() checked the trial");
+                let prev = self
+                    .states
+                    .trial
+                    .as_ref()
+                    .expect("start() checked the trial");
                 let mut trial = prev.clone();
                 let out = strain_update(&mut trial.assembly, &diff, 0.0, &self.spec)?;
                 let c = &self.states.committed;
@@ -245,8 +249,15 @@ impl DemPoint {
                 (trial, *dstrain, out.unbalanced)
             }
             Start::Reuse => {
-                let prev = self.states.trial.as_ref().expect("start() checked the trial");
-                let pending = self.pending.as_ref().expect("start() checked the pending update");
+                let prev = self
+                    .states
+                    .trial
+                    .as_ref()
+                    .expect("start() checked the trial");
+                let pending = self
+                    .pending
+                    .as_ref()
+                    .expect("start() checked the pending update");
                 let mut trial = prev.clone();
                 // no DEM step: the count of this update is zero
                 let c = &self.states.committed;
