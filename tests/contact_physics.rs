@@ -7,7 +7,9 @@ use grainmat::dem::{
     PhysicsParams, RollingParams, ViscousParams,
 };
 use grainmat::rve::driver::strain_update;
-use grainmat::rve::element_test::{run_element_test, CellShear, ElementSummary, ElementTest, Record};
+use grainmat::rve::element_test::{
+    run_element_test, CellShear, ElementSummary, ElementTest, Record,
+};
 use grainmat::rve::{generate, RveScene, UpdateSpec};
 
 const RHO: f64 = 2650.0;
