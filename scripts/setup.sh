@@ -26,12 +26,14 @@ if ! python3 -c 'import numpy' >/dev/null 2>&1; then
 fi
 python3 -c 'import numpy' || { echo "setup: numpy is still missing" >&2; exit 1; }
 
-# pip and setuptools: the test that installs bindings/python as a package uses them.
-if ! python3 -c 'import pip, setuptools' >/dev/null 2>&1; then
-  echo "setup: installing pip and setuptools"
-  python3 -m pip install --quiet setuptools 2>/dev/null \
-    || { export DEBIAN_FRONTEND=noninteractive; apt-get update -qq; apt-get install -y -qq python3-pip python3-setuptools >/dev/null; }
+# pip, setuptools and wheel (bdist_wheel, for setuptools < 70.1): the test that installs
+# bindings/python as a package builds it offline with them.
+if ! python3 -c 'import setuptools, pip, wheel' >/dev/null 2>&1; then
+  echo "setup: installing pip, setuptools and wheel"
+  python3 -m pip install --quiet setuptools wheel 2>/dev/null \
+    || { export DEBIAN_FRONTEND=noninteractive; apt-get update -qq; apt-get install -y -qq python3-pip python3-setuptools python3-wheel >/dev/null; }
 fi
+python3 -c 'import setuptools, pip, wheel' || { echo "setup: pip, setuptools or wheel still missing" >&2; exit 1; }
 
 # The C ABI tests need the cdylib built with the profile the tests run in.
 cargo build --release --lib --quiet

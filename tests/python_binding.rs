@@ -94,14 +94,14 @@ fn pip_install_ships_and_finds_the_library() {
             .output()
             .is_ok_and(|o| o.status.success())
     };
-    if !has("import pip, setuptools") {
+    if !has("import setuptools, pip, wheel") {
         assert!(
             std::env::var_os("CI").is_none(),
-            "{py} has no pip or setuptools under CI: scripts/setup.sh installs them"
+            "{py} has no pip, setuptools or wheel under CI: scripts/setup.sh installs them"
         );
         eprintln!(
-            "SKIPPED pip_install_ships_and_finds_the_library ({py} has no pip or setuptools: \
-             install python3-pip and python3-setuptools)"
+            "SKIPPED pip_install_ships_and_finds_the_library ({py} has no pip, setuptools or wheel: \
+             run bash scripts/setup.sh)"
         );
         return;
     }
