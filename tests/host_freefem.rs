@@ -61,7 +61,7 @@ fn run_freefem(scene: &Path, out: &Path) {
     run_freefem_element(scene, out, "p1")
 }
 
-/// Run examples/freefem/run.sh on a scene file with an element (`p1` or `p2`).
+/// Run examples/freefem/run.sh on a scene file with an element (`p1`, `p1x`, `p2` or `p2-7`).
 fn run_freefem_element(scene: &Path, out: &Path, element: &str) {
     let o = Command::new("bash")
         .arg(repo().join("examples/freefem/run.sh"))
@@ -147,17 +147,19 @@ fn elastic_homogeneous_matches_exact_solution_and_rust_host() {
     let text = preset("elastic");
     let scene_path = scene_file(&dir, "elastic.toml", &text);
     let rs = rust_host(&text, "ff-elastic-rust");
-    // both elements of the FreeFEM host: P1 with 1 point per triangle (the default), P2 with 3
-    for (element, npt) in [("p1", 1usize), ("p2", 3)] {
+    // the elements of the FreeFEM host: P1 with 1 point per triangle, 2 triangles per cell
+    // (`p1`) or 4 (`p1x`, the criss-cross mesh), P2 with 3 points per triangle
+    for (element, npt, tpc) in [("p1", 1usize, 2usize), ("p1x", 1, 4), ("p2", 3, 2)] {
         let ff = dir.join(format!("freefem-{element}"));
         run_freefem_element(&scene_path, &ff, element);
-        check_elastic(&ff, &rs, element, npt);
+        check_elastic(&ff, &rs, element, npt, tpc);
     }
     done(&["ff-elastic", "ff-elastic-rust"]);
 }
 
-/// The elastic run of the FreeFEM host in `ff` against the exact solution and the Rust host.
-fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize) {
+/// The elastic run of the FreeFEM host in `ff` against the exact solution and the Rust host
+/// (`npt` points per triangle, `tpc` triangles per cell).
+fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize, tpc: usize) {
     // The exact homogeneous plane-strain solution (smooth platens, bottom-centre node fixed).
     let (e, nu, p0, w, h, ea) = (1.0e8, 0.3, 3.0e5, 0.1, 0.2, 0.01);
     let exx = nu / (1.0 - nu) * ea;
@@ -165,7 +167,9 @@ fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize) {
     let umax = ea * h;
 
     let disp = read_csv(&ff.join("displacement.csv"));
-    assert_eq!(disp.len(), 7 * 11, "vertices of the 6x10 grid");
+    // the vertices of the 6x10 grid, and with `p1x` the 60 cell centres after them
+    let centres = if tpc == 4 { 60 } else { 0 };
+    assert_eq!(disp.len(), 7 * 11 + centres, "vertices");
     let mut worst_exact: f64 = 0.0;
     let mut worst_rust: f64 = 0.0;
     for (v, row) in disp.iter().enumerate() {
@@ -174,10 +178,22 @@ fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize) {
         worst_exact = worst_exact
             .max((ux - exx * (x - 0.5 * w)).abs() / umax)
             .max((uy + ea * y).abs() / umax);
-        // same vertex numbering as the Rust host's nodes (row by row)
+        // the grid's vertices: the Rust host's nodes, same numbering (row by row); a cell
+        // centre: the Rust host's Q1 interpolation there, the mean of the cell's 4 nodes
+        let (rx, ry) = if v < 77 {
+            (rs.state.u[2 * v], rs.state.u[2 * v + 1])
+        } else {
+            let c = v - 77;
+            let (i, j) = (c % 6, c / 6);
+            assert!((x - (i as f64 + 0.5) * w / 6.0).abs() < 1e-12, "centre x");
+            assert!((y - (j as f64 + 0.5) * h / 10.0).abs() < 1e-12, "centre y");
+            let nodes = [j * 7 + i, j * 7 + i + 1, (j + 1) * 7 + i, (j + 1) * 7 + i + 1];
+            let m = |k: usize| nodes.iter().map(|n| rs.state.u[2 * n + k]).sum::<f64>() / 4.0;
+            (m(0), m(1))
+        };
         worst_rust = worst_rust
-            .max((ux - rs.state.u[2 * v]).abs() / umax)
-            .max((uy - rs.state.u[2 * v + 1]).abs() / umax);
+            .max((ux - rx).abs() / umax)
+            .max((uy - ry).abs() / umax);
     }
     eprintln!("elastic ({element}) displacements: vs exact {worst_exact:.2e}, vs Rust host {worst_rust:.2e} (relative to max |u|)");
     assert!(worst_exact <= 1e-10, "FreeFEM vs exact: {worst_exact:e}");
@@ -186,18 +202,19 @@ fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize) {
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["points_per_triangle"], npt, "{summary}");
+    assert_eq!(summary["triangles_per_cell"], tpc, "{summary}");
     let pts = read_csv(&ff.join("final_state.csv"));
     assert_eq!(
         pts.len(),
-        2 * npt * 60,
-        "two triangles per cell, npt points each"
+        tpc * npt * 60,
+        "tpc triangles per cell, npt points each"
     );
     let (mut s_exact, mut s_rust): (f64, f64) = (0.0, 0.0);
     for (k, row) in pts.iter().enumerate() {
         let s = [num(row, "sxx"), num(row, "syy"), num(row, "sxy")];
         let ex = [-p0, syy, 0.0];
         assert_eq!(num(row, "triangle") as usize, k / npt);
-        let cell = k / (2 * npt);
+        let cell = k / (tpc * npt);
         for i in 0..3 {
             s_exact = s_exact.max((s[i] - ex[i]).abs() / syy.abs());
             for g in 0..4 {
@@ -243,9 +260,22 @@ fn drucker_prager_homogeneous_load_curve_matches_rust_host() {
     // the drucker-prager preset with smooth platens: a homogeneous plastic response
     let text = set(&preset("drucker-prager"), "platens", "\"smooth\"");
     let scene_path = scene_file(&dir, "drucker-prager-smooth.toml", &text);
-    let ff = dir.join("freefem");
-    run_freefem(&scene_path, &ff);
     let rs = rust_host(&text, "ff-dp-rust");
+    for element in ["p1", "p1x"] {
+        let ff = dir.join(format!("freefem-{element}"));
+        run_freefem_element(&scene_path, &ff, element);
+        check_drucker_prager(&ff, &rs, element);
+    }
+    // the run is plastic (else this would only repeat the elastic test): the final platen force
+    // is well below the elastic one, and Newton needed more than one iteration
+    let elastic_force = (3.0e5 + 1.0e8 * 0.02 / (1.0 - 0.09)) * 0.1;
+    assert!(rs.rows.last().unwrap().platen_force < 0.8 * elastic_force);
+    assert!(rs.rows.iter().any(|r| r.iterations >= 3));
+    done(&["ff-dp", "ff-dp-rust"]);
+}
+
+/// The homogeneous Drucker–Prager run of the FreeFEM host in `ff` against the Rust host's curve.
+fn check_drucker_prager(ff: &Path, rs: &run::RunResult, element: &str) {
     let curve = read_csv(&ff.join("curve.csv"));
     assert_eq!(curve.len(), rs.rows.len(), "same increments");
     let mut worst: f64 = 0.0;
@@ -270,14 +300,8 @@ fn drucker_prager_homogeneous_load_curve_matches_rust_host() {
                 .fold(0.0, f64::max);
         worst = worst.max(rf).max(rq).max(rv);
     }
-    eprintln!("drucker_prager smooth platens: largest relative difference of force, q, εv over {} rows: {worst:.2e}", curve.len());
-    assert!(worst <= 1e-8, "load curves differ by {worst:e}");
-    // the run is plastic (else this would only repeat the elastic test): the final platen force
-    // is well below the elastic one, and Newton needed more than one iteration
-    let elastic_force = (3.0e5 + 1.0e8 * 0.02 / (1.0 - 0.09)) * 0.1;
-    assert!(rs.rows.last().unwrap().platen_force < 0.8 * elastic_force);
-    assert!(rs.rows.iter().any(|r| r.iterations >= 3));
-    done(&["ff-dp", "ff-dp-rust"]);
+    eprintln!("drucker_prager smooth platens ({element}): largest relative difference of force, q, εv over {} rows: {worst:.2e}", curve.len());
+    assert!(worst <= 1e-8, "{element}: load curves differ by {worst:e}");
 }
 
 #[test]
@@ -289,7 +313,7 @@ fn dem_quick_identical_rves_agree_within_the_noise_until_localization() {
     let text = preset("quick");
     let scene_path = scene_file(&dir, "quick.toml", &text);
     let rs = rust_host(&text, "ff-quick-rust");
-    for element in ["p1", "p2"] {
+    for element in ["p1", "p1x", "p2"] {
         let ff = dir.join(format!("freefem-{element}"));
         run_freefem_element(&scene_path, &ff, element);
         check_quick(&ff, &rs, element);
@@ -306,9 +330,10 @@ fn check_quick(ff: &Path, rs: &run::RunResult, element: &str) {
     // The first increment: every point of both hosts follows one homogeneous strain path.
     // P1 has the Rust host's nodes, so Broyden's dot products over the nodal vectors, hence the
     // iterates, are the same to round-off, and so is the DEM trajectory (the step count ignores
-    // last-bit changes of the increment). P2 adds the edge midpoints to those dot products: its
-    // Broyden iterates from the third on are other homogeneous trial strains, and the two
-    // converged solutions agree to the residual each host accepted.
+    // last-bit changes of the increment). P2 adds the edge midpoints to those dot products, and
+    // the criss-cross P1 mesh (`p1x`) the cell centres: their Broyden iterates from the third on
+    // are other homogeneous trial strains, and the two converged solutions agree to the residual
+    // each host accepted.
     let f1 = num(&curve[1], "platen_force_N_per_m");
     let d1 = (f1 - rs.rows[1].platen_force).abs() / rs.rows[1].platen_force;
     let res1 = num(&curve[1], "residual").max(rs.rows[1].residual);

@@ -5,9 +5,9 @@ A DEM RVE's stress can jump between two Newton/Broyden iterates (a slip event in
 The relative residual |r_free| / |[f_ext, R]| that such a jump alone produces is the point's
 weight times its B-matrix times the jump, over the reference norm: this script evaluates it on
 the grid of a preset (default: the `fast` preset's 6 x 10 cells of 0.1 m x 0.2 m, p0 = 300 kPa)
-for the Rust host's Q1 element with 2 x 2 Gauss points and the FreeFEM host's two elements
-(P1 with one point per triangle, P2 with the 3 edge-midpoint points of qf2pT or the 7 points of
-qf5pT), with the
+for the Rust host's Q1 element with 2 x 2 Gauss points and the FreeFEM host's elements
+(P1 with one point per triangle, 2 triangles per cell or 4 on the criss-cross mesh `p1x`, P2
+with the 3 edge-midpoint points of qf2pT or the 7 points of qf5pT), with the
 reference norm of a homogeneous state sigma_xx = -p0, sigma_yy = -(p0 + 2 q).
 
 usage: footprint.py [JUMP_Pa [Q_Pa]]     (defaults 40e3 and 250e3)
@@ -27,6 +27,15 @@ def nodal_norm(grads, w, ds):
         fy = w * (gy * ds[1] + gx * ds[2])
         f2 += fx * fx + fy * fy
     return math.sqrt(f2)
+
+
+def p1_grads(tri):
+    """Gradients of the three barycentric coordinates of a triangle, and its area."""
+    (x0, y0), (x1, y1), (x2, y2) = tri
+    det = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+    out = [((y1 - y2) / det, (x2 - x1) / det), ((y2 - y0) / det, (x0 - x2) / det),
+           ((y0 - y1) / det, (x1 - x0) / det)]
+    return out, det / 2
 
 
 def reference(side, top, syy):
@@ -74,15 +83,20 @@ def main():
     qf5 += [(p, wc) for p in [(c, d, d), (d, c, d), (d, d, c)]]
     print(f"one point's stress jump of {jump / 1e3:.0f} kPa at q = {q / 1e3:.0f} kPa "
           f"(reference norm: {ref_lin:.4g} N/m linear edges, {ref_p2:.4g} N/m P2)")
-    print("| jump | Q1, 2x2 Gauss point | P1, 1 point per triangle | P2, qf2pT point (largest) | P2, qf5pT point (largest) |")
-    print("| --- | --- | --- | --- | --- |")
+    # the criss-cross cell: 4 triangles around the centre (bottom, right, top, left)
+    a_, b_, c_, d_, m_ = (0, 0), (hx, 0), (hx, hy), (0, hy), (hx / 2, hy / 2)
+    cross = [p1_grads(t) for t in [(a_, b_, m_), (b_, c_, m_), (c_, d_, m_), (d_, a_, m_)]]
+    print("| jump | Q1, 2x2 Gauss point | P1, 1 point per triangle | P1 criss-cross (p1x), point (largest) "
+          "| P2, qf2pT point (largest) | P2, qf5pT point (largest) |")
+    print("| --- | --- | --- | --- | --- | --- |")
     for name, ds in [("sigma_xx", (jump, 0, 0)), ("sigma_yy", (0, jump, 0)), ("sigma_xy", (0, 0, jump))]:
         rq = nodal_norm(q1, hx * hy / 4, ds) / ref_lin
         rp1 = nodal_norm(lam_grad, area, ds) / ref_lin
         rp2 = max(nodal_norm(p2_grads(m), area / 3, ds) for m in mids) / ref_p2
         rp7 = max(nodal_norm(p2_grads(m), area * w, ds) for m, w in qf5) / ref_p2
-        print(f"| {name} | {rq:.2e} | {rp1:.2e} ({rp1 / rq:.2f}x) | {rp2:.2e} ({rp2 / rq:.2f}x) "
-              f"| {rp7:.2e} ({rp7 / rq:.2f}x) |")
+        rpx = max(nodal_norm(gr, ar, ds) for gr, ar in cross) / ref_lin
+        print(f"| {name} | {rq:.2e} | {rp1:.2e} ({rp1 / rq:.2f}x) | {rpx:.2e} ({rpx / rq:.2f}x) "
+              f"| {rp2:.2e} ({rp2 / rq:.2f}x) | {rp7:.2e} ({rp7 / rq:.2f}x) |")
 
 
 if __name__ == "__main__":

@@ -9,11 +9,12 @@ into the two files examples/freefem/biaxial.edp reads from its working folder:
 Defaults are the Rust host's (examples/biaxial/src/scene.rs). Keys the FreeFEM host cannot honour
 are refused, so that one preset file defines one problem for every host.
 
-usage: preset2idp.py SCENE.toml OUTDIR [p1|p2|p2-7]
+usage: preset2idp.py SCENE.toml OUTDIR [p1|p1x|p2|p2-7]
 
-The last argument is the FreeFEM host's element: p1 (the default), P1 triangles with the 1-point
-rule qf1pT (FEQF1), p2, P2 triangles with the 3-point rule qf2pT (FEQF2), or p2-7, P2 triangles
-with the 7-point rule qf5pT (FEQF5).
+The last argument is the FreeFEM host's element: p1 (the default), P1 triangles (2 per cell)
+with the 1-point rule qf1pT (FEQF1), p1x, P1 triangles 4 per cell (each cell cut by both
+diagonals, a vertex at its centre: the criss-cross mesh) with qf1pT, p2, P2 triangles with the
+3-point rule qf2pT (FEQF2), or p2-7, P2 triangles with the 7-point rule qf5pT (FEQF5).
 """
 import json
 import math
@@ -41,11 +42,19 @@ KNOWN = {
 
 
 # element: (displacement space, quadrature-point element, quadrature formula, points per
-# triangle, description)
+# triangle, triangles per cell, description)
 ELEMENTS = {
-    "p2": ("P2", "FEQF2", "qf2pT", 3, "P2 triangles, 2 per cell, 3 points each, qf2pT (FEQF2)"),
-    "p1": ("P1", "FEQF1", "qf1pT", 1, "P1 triangles, 2 per cell, 1 point each, qf1pT (FEQF1)"),
-    "p2-7": ("P2", "FEQF5", "qf5pT", 7, "P2 triangles, 2 per cell, 7 points each, qf5pT (FEQF5)"),
+    "p2": ("P2", "FEQF2", "qf2pT", 3, 2, "P2 triangles, 2 per cell, 3 points each, qf2pT (FEQF2)"),
+    "p1": ("P1", "FEQF1", "qf1pT", 1, 2, "P1 triangles, 2 per cell, 1 point each, qf1pT (FEQF1)"),
+    "p1x": (
+        "P1",
+        "FEQF1",
+        "qf1pT",
+        1,
+        4,
+        "P1 triangles, 4 per cell (criss-cross: both diagonals, a centre vertex), 1 point each, qf1pT (FEQF1)",
+    ),
+    "p2-7": ("P2", "FEQF5", "qf5pT", 7, 2, "P2 triangles, 2 per cell, 7 points each, qf5pT (FEQF5)"),
 }
 
 
@@ -66,11 +75,11 @@ def ff_string(s):
 
 def main():
     if len(sys.argv) not in (3, 4):
-        fail("usage: preset2idp.py SCENE.toml OUTDIR [p1|p2|p2-7]")
+        fail("usage: preset2idp.py SCENE.toml OUTDIR [p1|p1x|p2|p2-7]")
     element = sys.argv[3] if len(sys.argv) == 4 else "p1"
     if element not in ELEMENTS:
-        fail(f"element '{element}' (p1, p2 or p2-7)")
-    fev, feq, qft, npt, element_name = ELEMENTS[element]
+        fail(f"element '{element}' (p1, p1x, p2 or p2-7)")
+    fev, feq, qft, npt, tri_per_cell, element_name = ELEMENTS[element]
     with open(sys.argv[1], "rb") as f:
         scene = tomllib.load(f)
     for k, v in scene.items():
@@ -119,6 +128,7 @@ def main():
         f"macro FEQ {feq} //",
         f"macro QFT {qft} //",
         f"int npt = {npt};",
+        f"int triPerCell = {tri_per_cell};",
         f"string elementName = {ff_string(element_name)};",
         f"int nx = {int(mesh['nx'])};",
         f"int ny = {int(mesh['ny'])};",

@@ -2,8 +2,9 @@
 # Run the FreeFEM biaxial host (examples/freefem/biaxial.edp) on a preset or scene TOML.
 #   bash examples/freefem/run.sh --preset quick [--out DIR]
 #   bash examples/freefem/run.sh my-scene.toml --out out/mine
-#   --element p1 (default: P1 triangles, 1 point each), p2 (P2, 3 points each: qf2pT) or p2-7 (P2,
-#   7 points each: qf5pT)
+#   --element p1 (default: P1 triangles, 2 per cell, 1 point each), p1x (P1, 4 triangles per cell
+#   cut by both diagonals around a centre vertex, 1 point each), p2 (P2, 3 points each: qf2pT) or
+#   p2-7 (P2, 7 points each: qf5pT)
 # Needs `bash scripts/setup.sh` (FreeFEM + the plugin in target/freefem/grainmat.so).
 # Environment: GRAINMAT_FF_PLUGIN_DIR (folder of grainmat.so, default <repo>/target/freefem);
 # GRAINMAT_LIB_DIR (folder of libgrainmat.so to use instead of the plugin's rpath
@@ -17,7 +18,7 @@ while [ $# -gt 0 ]; do
     --preset) scene="$repo/examples/biaxial/presets/$2.toml"; name="$2"; shift 2;;
     --out) out="$2"; shift 2;;
     --element) element="$2"; shift 2;;
-    -h|--help) sed -n 2,10p "$0"; exit 0;;
+    -h|--help) sed -n 2,11p "$0"; exit 0;;
     *) scene="$1"; name="$(basename "$1" .toml)"; shift;;
   esac
 done
