@@ -187,7 +187,12 @@ fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize, tpc:
             let (i, j) = (c % 6, c / 6);
             assert!((x - (i as f64 + 0.5) * w / 6.0).abs() < 1e-12, "centre x");
             assert!((y - (j as f64 + 0.5) * h / 10.0).abs() < 1e-12, "centre y");
-            let nodes = [j * 7 + i, j * 7 + i + 1, (j + 1) * 7 + i, (j + 1) * 7 + i + 1];
+            let nodes = [
+                j * 7 + i,
+                j * 7 + i + 1,
+                (j + 1) * 7 + i,
+                (j + 1) * 7 + i + 1,
+            ];
             let m = |k: usize| nodes.iter().map(|n| rs.state.u[2 * n + k]).sum::<f64>() / 4.0;
             (m(0), m(1))
         };
@@ -352,12 +357,24 @@ fn check_quick(ff: &Path, rs: &run::RunResult, element: &str) {
     eprintln!("inc  axial      dF/F       max_residual  cov_deq(ff)  cov_deq(rust)");
     let mut homogeneous = 0;
     let mut localized_at = None;
-    for (a, b) in curve.iter().zip(&rs.rows).skip(1) {
+    let mut common_after = 0;
+    for a in curve.iter().skip(1) {
         let ea = num(a, "axial_strain");
-        assert!(
-            (ea - b.axial_strain).abs() <= 1e-12,
-            "same load steps (no cut-backs)"
-        );
+        // the Rust host's row at the same axial strain: every row while the sample is
+        // homogeneous (no cut-back in either host); once it has localized a cut-back in one host
+        // (`p1x` cuts back once at 0.9 %) shifts the later load steps, and the rows at the common
+        // strains are compared
+        let Some(b) = rs
+            .rows
+            .iter()
+            .find(|b| (ea - b.axial_strain).abs() <= 1e-12)
+        else {
+            assert!(
+                localized_at.is_some(),
+                "{element}: no Rust host row at εa = {ea} before localization (a cut-back)"
+            );
+            continue;
+        };
         let rel = (num(a, "platen_force_N_per_m") - b.platen_force).abs() / b.platen_force;
         let res = num(a, "residual").max(b.residual);
         let (ca, cb) = (num(a, "cov_deq"), b.cov_deq);
@@ -379,12 +396,22 @@ fn check_quick(ff: &Path, rs: &run::RunResult, element: &str) {
             // after the homogeneous phase the curves still stay close (same material, same
             // sample), but each host's own noise picks its inhomogeneous path
             assert!(rel <= 0.05, "increment {}: {rel:e}", b.increment);
+            common_after += 1;
         }
     }
-    eprintln!("quick ({element}): homogeneous for {homogeneous} increments; departs from {localized_at:?}");
+    eprintln!("quick ({element}): homogeneous for {homogeneous} increments; departs from {localized_at:?}; {common_after} common strains after");
     assert!(
         homogeneous >= 4,
         "the homogeneous phase must cover several increments"
+    );
+    assert!(
+        common_after >= 2,
+        "the curves are compared after localization too"
+    );
+    let last = curve.last().unwrap();
+    assert!(
+        (num(last, "axial_strain") - 0.01).abs() <= 1e-12,
+        "{element}: ran to 1 %"
     );
 }
 
