@@ -353,27 +353,9 @@ const PHYSICS_HEAD: usize = 9;
 
 /// Append the physics block to the saved tangential forces `hist` (see [`AssemblyWire`]).
 fn encode_physics(p: &PhysicsParams, ph: &[PhysLane], hist: &mut Vec<f64>) {
-    let (beta, eta) = p.rolling.as_ref().map_or((0.0, 0.0), |r| (r.beta, r.eta));
-    let (zn, zt) = p
-        .viscous
-        .as_ref()
-        .map_or((0.0, 0.0), |v| (v.normal, v.shear));
-    let (sn, ss) = p
-        .cohesion
-        .as_ref()
-        .map_or((0.0, 0.0), |c| (c.normal_strength, c.shear_strength));
     let mode = physics::mode_of(p) as f64;
-    hist.extend([
-        PHYSICS_MARK,
-        PHYSICS_VERSION,
-        mode,
-        beta,
-        eta,
-        zn,
-        zt,
-        sn,
-        ss,
-    ]);
+    hist.extend([PHYSICS_MARK, PHYSICS_VERSION, mode]);
+    hist.extend(p.coefficients());
     hist.extend(ph.iter().flat_map(|l| [l.fn_, l.ft, l.m, l.bond]));
 }
 
@@ -1353,21 +1335,7 @@ impl Assembly {
                 if f.fn_ <= 0.0 {
                     continue;
                 }
-                let (dx, dy) = (g[0], g[1]);
-                let d = (dx * dx + dy * dy).sqrt();
-                visit(&ContactView {
-                    i: q.i as usize,
-                    j: q.j as usize,
-                    d: [dx, dy],
-                    n: [dx / d, dy / d],
-                    fn_: f.fn_,
-                    ft: f.ft,
-                    f: [f.fx, f.fy],
-                    kn: q.kn,
-                    sliding: f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
-                    m_roll: 0.0,
-                    bonded: false,
-                });
+                visit(&contact_view(q, g, &f, mu, &PhysLane::default()));
             }
             return;
         }
@@ -1384,22 +1352,7 @@ impl Assembly {
             if !self.is_contact(k, &f) {
                 continue;
             }
-            let ph = self.ph_of(k);
-            let (dx, dy) = (g[0], g[1]);
-            let d = (dx * dx + dy * dy).sqrt();
-            visit(&ContactView {
-                i: q.i as usize,
-                j: q.j as usize,
-                d: [dx, dy],
-                n: [dx / d, dy / d],
-                fn_: f.fn_,
-                ft: f.ft,
-                f: [f.fx, f.fy],
-                kn: q.kn,
-                sliding: ph.bond == 0.0 && f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
-                m_roll: ph.m,
-                bonded: ph.bond != 0.0,
-            });
+            visit(&contact_view(q, g, &f, mu, &self.ph_of(k)));
         }
     }
 
@@ -1446,6 +1399,27 @@ impl Assembly {
             }
         });
         e
+    }
+}
+
+/// The view of touching pair `q` with branch `g` (`[dx, dy, ..]`, m), force `f` and physics state
+/// `ph` (the default lane when the physics is off: no rolling moment, no bond).
+#[inline]
+fn contact_view(q: &Pair, g: [f64; 4], f: &PairForce, mu: f64, ph: &PhysLane) -> ContactView {
+    let (dx, dy) = (g[0], g[1]);
+    let d = (dx * dx + dy * dy).sqrt();
+    ContactView {
+        i: q.i as usize,
+        j: q.j as usize,
+        d: [dx, dy],
+        n: [dx / d, dy / d],
+        fn_: f.fn_,
+        ft: f.ft,
+        f: [f.fx, f.fy],
+        kn: q.kn,
+        sliding: ph.bond == 0.0 && f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
+        m_roll: ph.m,
+        bonded: ph.bond != 0.0,
     }
 }
 

@@ -171,6 +171,24 @@ pub struct CohesionParams {
 }
 
 impl PhysicsParams {
+    /// The six coefficients `[β, η, ζn, ζt, σn, σs]`, 0 for a part that is off (the order of the
+    /// saved physics block).
+    pub fn coefficients(&self) -> [f64; 6] {
+        let (beta, eta) = self
+            .rolling
+            .as_ref()
+            .map_or((0.0, 0.0), |r| (r.beta, r.eta));
+        let (zn, zt) = self
+            .viscous
+            .as_ref()
+            .map_or((0.0, 0.0), |v| (v.normal, v.shear));
+        let (sn, ss) = self
+            .cohesion
+            .as_ref()
+            .map_or((0.0, 0.0), |c| (c.normal_strength, c.shear_strength));
+        [beta, eta, zn, zt, sn, ss]
+    }
+
     /// Nothing asked for: the plain law.
     pub fn is_off(&self) -> bool {
         self.rolling.is_none() && self.viscous.is_none() && self.cohesion.is_none()

@@ -88,15 +88,7 @@ pub struct PhysCoeffs {
 
 impl PhysCoeffs {
     pub fn new(p: &PhysicsParams, c: &ContactParams, thickness: f64, lvel: &Mat2, dt: f64) -> Self {
-        let (beta, eta) = p.rolling.as_ref().map_or((0.0, 0.0), |r| (r.beta, r.eta));
-        let (zn, zt) = p
-            .viscous
-            .as_ref()
-            .map_or((0.0, 0.0), |v| (v.normal, v.shear));
-        let (sn, ss) = p
-            .cohesion
-            .as_ref()
-            .map_or((0.0, 0.0), |b| (b.normal_strength, b.shear_strength));
+        let [beta, eta, zn, zt, sn, ss] = p.coefficients();
         PhysCoeffs {
             l: [lvel[(0, 0)], lvel[(0, 1)], lvel[(1, 0)], lvel[(1, 1)]],
             dt,
