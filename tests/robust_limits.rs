@@ -99,6 +99,28 @@ fn scenes_whose_updates_or_packing_would_never_end_are_refused() {
 }
 
 #[test]
+fn packing_settings_that_cannot_reach_p0_are_refused_with_the_key() {
+    for (key, value) in [
+        ("max_steps", "0"),
+        ("max_strain_per_step", "0.0"),
+        ("max_strain_per_step", "nan"),
+        ("stress_tolerance", "0.0"),
+        ("stress_tolerance", "-1.0"),
+        ("unbalanced_tolerance", "0.0"),
+        ("unbalanced_tolerance", "inf"),
+    ] {
+        let m = refused(&dem_scene(
+            "count = 50",
+            &format!("[law.rve.packing]\n{key} = {value}\n"),
+        ));
+        assert!(
+            m.contains(&format!("rve.packing.{key}")),
+            "{key} = {value}: {m}"
+        );
+    }
+}
+
+#[test]
 fn a_million_batch_threads_are_refused() {
     let m = refused(
         "threads = 1000000\n[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\n",

@@ -266,6 +266,26 @@ impl RveScene {
                 "rve.packing.initial_solid_fraction must be in (0.05, 0.6)",
             ));
         }
+        if k.max_steps == 0 {
+            return Err(GmError::scene(
+                "rve.packing.max_steps must be >= 1 (the packing needs DEM steps to reach p0)",
+            ));
+        }
+        if !(k.max_strain_per_step > 0.0 && k.max_strain_per_step < 1e-2) {
+            return Err(GmError::scene(
+                "rve.packing.max_strain_per_step must be in (0, 1e-2)",
+            ));
+        }
+        if !(k.stress_tolerance > 0.0 && k.stress_tolerance < 1.0) {
+            return Err(GmError::scene(
+                "rve.packing.stress_tolerance must be in (0, 1) (relative to p0)",
+            ));
+        }
+        if !(k.unbalanced_tolerance > 0.0 && k.unbalanced_tolerance < 1.0) {
+            return Err(GmError::scene(
+                "rve.packing.unbalanced_tolerance must be in (0, 1)",
+            ));
+        }
         if let Some(f) = k.compaction_friction {
             if !(f >= 0.0 && f.is_finite()) {
                 return Err(GmError::scene(
