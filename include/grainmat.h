@@ -189,6 +189,17 @@ gm_status gm_model_state_count(const gm_model *model, size_t *count);
 // `model` NULL or valid; `buf` NULL or valid for `len` bytes; `written` NULL or writable.
 gm_status gm_state_names(const gm_model *model, char *buf, size_t len, size_t *written);
 
+// Warnings of the model's scene, one per line, separated by '\n' and NUL-terminated (""
+// when there are none): settings that run but may surprise, e.g. a DEM strain per step above
+// one contact strain (rate-dependent updates) or a mean overlap above 2 % of the radius. A
+// host should show them to its user once. `*written` = bytes needed including the NUL, also
+// on `GM_ERR_BUFFER_TOO_SMALL`; `buf = NULL, len = 0` is a size query returning GM_OK.
+// Thread-safe.
+//
+// # Safety
+// `model` NULL or valid; `buf` NULL or valid for `len` bytes; `written` NULL or writable.
+gm_status gm_model_warnings(const gm_model *model, char *buf, size_t len, size_t *written);
+
 // Law name of a model ("linear_elastic", "drucker_prager", "dem_rve") as a static
 // NUL-terminated string owned by the library (never free it), or NULL if `model` is NULL.
 // Thread-safe.

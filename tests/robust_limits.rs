@@ -121,6 +121,46 @@ fn packing_settings_that_cannot_reach_p0_are_refused_with_the_key() {
 }
 
 #[test]
+fn scene_warnings_reach_a_c_host() {
+    // The paper's scene: no warning. Closed-form laws: none.
+    let m = CModel::new(&dem_scene("count = 40", "")).unwrap();
+    assert_eq!(m.warnings().unwrap(), Vec::<String>::new());
+    let m = CModel::new("[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\n").unwrap();
+    assert!(m.warnings().unwrap().is_empty());
+    // Soft contacts (mean overlap ≈ 2.4 % of the radius): runs, and is said.
+    let m = CModel::new(&dem_scene("count = 40", "[law.rve.contact]\nec = 2.5e7\n")).unwrap();
+    let w = m.warnings().unwrap();
+    assert!(w.len() == 1 && w[0].contains("mean overlap"), "{w:?}");
+    // A strain per DEM step above one contact strain (rate-dependent updates): likewise.
+    let m = CModel::new(&dem_scene(
+        "count = 40",
+        "[law.rve.update]\nmax_strain_per_step = 5e-3\n",
+    ))
+    .unwrap();
+    let w = m.warnings().unwrap();
+    assert!(
+        w.len() == 1 && w[0].contains("rve.update.max_strain_per_step"),
+        "{w:?}"
+    );
+    // The buffer contract: too small is refused with the size, NULL written is refused.
+    let text =
+        std::ffi::CString::new(dem_scene("count = 40", "[law.rve.contact]\nec = 2.5e7\n")).unwrap();
+    let mut h = std::ptr::null_mut();
+    // SAFETY: NUL-terminated scene, local out-pointer.
+    assert_eq!(unsafe { gm_model_new(text.as_ptr(), &mut h) }, GM_OK);
+    let (mut buf, mut n) = ([0 as std::ffi::c_char; 8], 0usize);
+    // SAFETY: live model; buf has 8 bytes.
+    let st = unsafe { gm_model_warnings(h, buf.as_mut_ptr(), buf.len(), &mut n) };
+    assert_eq!(st, GM_ERR_BUFFER_TOO_SMALL);
+    assert!(n > 8);
+    // SAFETY: live model; NULL written.
+    let st = unsafe { gm_model_warnings(h, buf.as_mut_ptr(), buf.len(), std::ptr::null_mut()) };
+    assert_eq!(st, GM_ERR_NULL_ARGUMENT);
+    // SAFETY: from gm_model_new, freed once.
+    unsafe { gm_model_free(h) };
+}
+
+#[test]
 fn a_million_batch_threads_are_refused() {
     let m = refused(
         "threads = 1000000\n[law]\nkind = \"linear_elastic\"\nyoung = 1e8\npoisson = 0.3\n",

@@ -9,6 +9,8 @@ pub(super) struct ModelShared {
     /// Batch worker threads; 0 = all cores.
     pub(super) threads: usize,
     pub(super) pool: OnceLock<Result<rayon::ThreadPool, String>>,
+    /// Warnings of the scene (see `grainmat::material::scene_warnings`).
+    pub(super) warnings: Vec<String>,
 }
 
 impl ModelShared {

@@ -116,6 +116,7 @@ mod tests {
             model: Box::new(PanicModel),
             threads: 2,
             pool: OnceLock::new(),
+            warnings: Vec::new(),
         });
         let pts: Vec<*mut gm_point> = (0..4)
             .map(|_| new_point_handle(&shared, shared.model.init_point(0).unwrap()))

@@ -46,7 +46,7 @@ pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_mo
         let text = text
             .to_str()
             .map_err(|e| GmError::scene(format!("scene text is not UTF-8: {e}")))?;
-        let model = crate::material::model_from_text(text)?;
+        let (model, warnings) = crate::material::model_and_warnings_from_text(text)?;
         let threads = match model.threads() {
             0 => threads_from_env()?,
             n => n,
@@ -61,6 +61,7 @@ pub unsafe extern "C" fn gm_model_new(scene: *const c_char, out: *mut *mut gm_mo
                 model,
                 threads,
                 pool: OnceLock::new(),
+                warnings,
             }),
         });
         // SAFETY: out is non-NULL and writable per the contract.
@@ -141,6 +142,33 @@ pub unsafe extern "C" fn gm_state_names(
         // SAFETY: checked non-NULL; valid per contract.
         let m = unsafe { model_ref(model) };
         let mut text = m.shared.model.state_names().join("\n").into_bytes();
+        text.push(0);
+        // SAFETY: written non-NULL; buf valid for len bytes per contract.
+        unsafe { copy_out(&text, buf.cast::<u8>(), len, written, "bytes") }
+    })
+}
+
+/// Warnings of the model's scene, one per line, separated by '\n' and NUL-terminated (""
+/// when there are none): settings that run but may surprise, e.g. a DEM strain per step above
+/// one contact strain (rate-dependent updates) or a mean overlap above 2 % of the radius. A
+/// host should show them to its user once. `*written` = bytes needed including the NUL, also
+/// on `GM_ERR_BUFFER_TOO_SMALL`; `buf = NULL, len = 0` is a size query returning GM_OK.
+/// Thread-safe.
+///
+/// # Safety
+/// `model` NULL or valid; `buf` NULL or valid for `len` bytes; `written` NULL or writable.
+#[no_mangle]
+pub unsafe extern "C" fn gm_model_warnings(
+    model: *const gm_model,
+    buf: *mut c_char,
+    len: usize,
+    written: *mut usize,
+) -> gm_status {
+    boundary("gm_model_warnings", || {
+        nonnull!(model, written);
+        // SAFETY: checked non-NULL; valid per contract.
+        let m = unsafe { model_ref(model) };
+        let mut text = m.shared.warnings.join("\n").into_bytes();
         text.push(0);
         // SAFETY: written non-NULL; buf valid for len bytes per contract.
         unsafe { copy_out(&text, buf.cast::<u8>(), len, written, "bytes") }

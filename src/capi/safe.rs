@@ -46,6 +46,19 @@ impl CModel {
         Ok(Self(h))
     }
 
+    /// `gm_model_warnings`, one entry per warning.
+    pub fn warnings(&self) -> GmResult<Vec<String>> {
+        let mut n = 0usize;
+        // SAFETY: live model; NULL/0 is a size query; n is a local out-pointer.
+        check(unsafe { gm_model_warnings(self.0, std::ptr::null_mut(), 0, &mut n) })?;
+        let mut buf = vec![0u8; n.max(1)];
+        // SAFETY: buf has buf.len() bytes.
+        check(unsafe { gm_model_warnings(self.0, buf.as_mut_ptr().cast(), buf.len(), &mut n) })?;
+        buf.truncate(n.saturating_sub(1));
+        let text = String::from_utf8_lossy(&buf).into_owned();
+        Ok(text.lines().map(str::to_owned).collect())
+    }
+
     /// `gm_init_point`.
     pub fn point(&self, id: u64) -> GmResult<CPoint> {
         let mut h = std::ptr::null_mut();

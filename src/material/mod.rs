@@ -127,6 +127,23 @@ pub fn model_from_text(text: &str) -> GmResult<Box<dyn Model>> {
     model_from_scene(&scene)
 }
 
+/// Warnings of a valid scene that does not stop it from running but may surprise its user
+/// (e.g. a strain per DEM step above the contact strain, a large mean overlap); empty for the
+/// closed-form laws and for scenes `model_from_scene` refuses.
+pub fn scene_warnings(scene: &MaterialScene) -> Vec<String> {
+    match &scene.law {
+        LawScene::DemRve(p) => p.rve.validate().unwrap_or_default(),
+        _ => Vec::new(),
+    }
+}
+
+/// Build a model and the scene's warnings (see [`scene_warnings`]) from scene text.
+pub fn model_and_warnings_from_text(text: &str) -> GmResult<(Box<dyn Model>, Vec<String>)> {
+    let scene: MaterialScene = crate::error::parse_scene(text)?;
+    let model = model_from_scene(&scene)?;
+    Ok((model, scene_warnings(&scene)))
+}
+
 /// Build a model from a parsed scene.
 pub fn model_from_scene(scene: &MaterialScene) -> GmResult<Box<dyn Model>> {
     match &scene.law {

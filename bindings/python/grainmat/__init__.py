@@ -125,6 +125,9 @@ def _load():
     if hasattr(lib, "gm_status_name"):
         lib.gm_status_name.restype = _c.c_char_p
         lib.gm_status_name.argtypes = [_ST]
+    if hasattr(lib, "gm_model_warnings"):
+        lib.gm_model_warnings.restype = _ST
+        lib.gm_model_warnings.argtypes = [_P, _c.c_char_p, _c.c_size_t, _SZ]
     if hasattr(lib, "gm_status_is_retryable"):
         lib.gm_status_is_retryable.restype = _c.c_uint32
         lib.gm_status_is_retryable.argtypes = [_ST]
@@ -262,6 +265,13 @@ class Model:
         buf = _c.create_string_buffer(w.value)
         _check(_lib.gm_state_names(h, buf, w.value, _c.byref(w)))
         self.state_names = buf.value.decode().split("\n") if buf.value else []
+        # the scene's warnings (settings that run but may surprise); [] with older libraries
+        self.warnings = []
+        if hasattr(_lib, "gm_model_warnings"):
+            _check(_lib.gm_model_warnings(h, None, 0, _c.byref(w)))
+            buf = _c.create_string_buffer(w.value)
+            _check(_lib.gm_model_warnings(h, buf, w.value, _c.byref(w)))
+            self.warnings = buf.value.decode().split("\n") if buf.value else []
 
     def __del__(self):
         h = getattr(self, "_h", None)

@@ -185,6 +185,11 @@ class DemRve(unittest.TestCase):
         m = gm.Model('[law]\nkind = "dem_rve"\n[law.rve.particles]\ncount = 150\n')
         self.assertEqual(m.law, "dem_rve")
         self.assertIn("void_ratio", m.state_names)
+        self.assertEqual(m.warnings, [])
+        soft = gm.Model('[law]\nkind = "dem_rve"\n[law.rve.particles]\ncount = 40\n'
+                        '[law.rve.contact]\nec = 2.5e7\n')
+        self.assertEqual(len(soft.warnings), 1)
+        self.assertIn("mean overlap", soft.warnings[0])
         pts = [m.point(k) for k in range(3)]
         twin = [m.point(k) for k in range(3)]
         de = np.array([[-1e-4, 0, 0], [0, -1e-4, 5e-5], [5e-5, -5e-5, 0]])
