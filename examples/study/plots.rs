@@ -143,5 +143,5 @@ pub fn pareto_png(
         1,
         BLACK,
     );
-    c.save(path)
+    Ok(c.save(path)?)
 }

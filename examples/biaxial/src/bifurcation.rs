@@ -60,6 +60,26 @@ pub struct KernelMode {
     pub residual: f64,
 }
 
+/// Why a mode or spectrum of the assembled stiffness could not be computed.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum BifurcationError {
+    #[error("{got} tangents for {want} Gauss points")]
+    TangentCount { got: usize, want: usize },
+    #[error("non-finite tangent: no critical mode")]
+    NonFiniteTangent,
+    /// The shifted stiffness could not be factorized or solved (the solver's message).
+    #[error("{0}")]
+    Solve(String),
+    #[error("inverse iteration diverged")]
+    Diverged,
+    #[error("no free dofs")]
+    NoFreeDofs,
+    #[error("empty spectrum")]
+    EmptySpectrum,
+    #[error("degenerate critical mode")]
+    DegenerateMode,
+}
+
 /// Inverse iteration `v ← (K − σI)⁻¹ v / ‖·‖` from a fixed, deterministic start field
 /// (`iterations` solves with one banded LU), for the eigenvector of `K(tangents)` whose eigenvalue
 /// is closest to the shift `σ` (0: the least in magnitude).
@@ -68,7 +88,7 @@ pub fn kernel_mode(
     tangents: &[[f64; 9]],
     shift: f64,
     iterations: usize,
-) -> Result<KernelMode, String> {
+) -> Result<KernelMode, BifurcationError> {
     check(fem, tangents)?;
     let nd = fem.mesh.n_dofs();
     let k = fem.stiffness(tangents);
@@ -91,16 +111,18 @@ pub fn kernel_mode(
             }
         })
         .collect();
-    let (lu, _) = fem.factor_constrained(ks, &zero, &zero)?;
+    let (lu, _) = fem
+        .factor_constrained(ks, &zero, &zero)
+        .map_err(BifurcationError::Solve)?;
     let unit = |v: &mut Vec<f64>| {
         let n = norm(v);
         v.iter_mut().for_each(|x| *x /= n);
     };
     unit(&mut v);
     for _ in 0..iterations.max(1) {
-        let mut w = fem.solve_free(&lu, &v)?;
+        let mut w = fem.solve_free(&lu, &v).map_err(BifurcationError::Solve)?;
         if w.iter().any(|x| !x.is_finite()) {
-            return Err("inverse iteration diverged".into());
+            return Err(BifurcationError::Diverged);
         }
         unit(&mut w);
         v = w;
@@ -127,7 +149,7 @@ pub fn kernel_mode(
 
 /// The real parts of the eigenvalues of the non-symmetric `K(tangents)` on the free dofs,
 /// ascending (a dense Schur decomposition: for meshes of a few thousand dofs at most).
-pub fn spectrum_real_parts(fem: &Fem, tangents: &[[f64; 9]]) -> Result<Vec<f64>, String> {
+pub fn spectrum_real_parts(fem: &Fem, tangents: &[[f64; 9]]) -> Result<Vec<f64>, BifurcationError> {
     check(fem, tangents)?;
     let k = fem.stiffness(tangents);
     let free: Vec<usize> = (0..fem.mesh.n_dofs())
@@ -140,16 +162,15 @@ pub fn spectrum_real_parts(fem: &Fem, tangents: &[[f64; 9]]) -> Result<Vec<f64>,
     Ok(re)
 }
 
-fn check(fem: &Fem, tangents: &[[f64; 9]]) -> Result<(), String> {
+fn check(fem: &Fem, tangents: &[[f64; 9]]) -> Result<(), BifurcationError> {
     if tangents.len() != fem.n_gps() {
-        return Err(format!(
-            "{} tangents for {} Gauss points",
-            tangents.len(),
-            fem.n_gps()
-        ));
+        return Err(BifurcationError::TangentCount {
+            got: tangents.len(),
+            want: fem.n_gps(),
+        });
     }
     if tangents.iter().flatten().any(|x| !x.is_finite()) {
-        return Err("non-finite tangent: no critical mode".into());
+        return Err(BifurcationError::NonFiniteTangent);
     }
     Ok(())
 }
@@ -188,14 +209,14 @@ pub fn mirror_parity(mesh: &Mesh, v: &[f64]) -> f64 {
 
 /// The mode of least second-order work of the symmetric part of `K(tangents)` on the free
 /// dofs (`tangents`: row-major 3×3 per Gauss point, Voigt xx, yy, xy, engineering shear).
-pub fn critical_mode(fem: &Fem, tangents: &[[f64; 9]]) -> Result<CriticalMode, String> {
+pub fn critical_mode(fem: &Fem, tangents: &[[f64; 9]]) -> Result<CriticalMode, BifurcationError> {
     check(fem, tangents)?;
     let k = fem.stiffness(tangents);
     let nd = fem.mesh.n_dofs();
     let free: Vec<usize> = (0..nd).filter(|&d| !fem.is_fixed[d]).collect();
     let nf = free.len();
     if nf == 0 {
-        return Err("no free dofs".into());
+        return Err(BifurcationError::NoFreeDofs);
     }
     let sym = DMatrix::from_fn(nf, nf, |a, b| {
         0.5 * (k.get(free[a], free[b]) + k.get(free[b], free[a]))
@@ -206,7 +227,7 @@ pub fn critical_mode(fem: &Fem, tangents: &[[f64; 9]]) -> Result<CriticalMode, S
         .iter()
         .enumerate()
         .min_by(|a, b| a.1.total_cmp(b.1))
-        .ok_or("empty spectrum")?;
+        .ok_or(BifurcationError::EmptySpectrum)?;
     let full = |k: usize| -> Vec<f64> {
         let mut m = vec![0.0; nd];
         for (a, &d) in free.iter().enumerate() {
@@ -216,7 +237,7 @@ pub fn critical_mode(fem: &Fem, tangents: &[[f64; 9]]) -> Result<CriticalMode, S
     };
     let mode = full(imin);
     if mode.iter().all(|x| *x == 0.0) || mode.iter().any(|x| !x.is_finite()) {
-        return Err("degenerate critical mode".into());
+        return Err(BifurcationError::DegenerateMode);
     }
     let parity = mirror_parity(&fem.mesh, &mode);
     let partner = (0..nf)

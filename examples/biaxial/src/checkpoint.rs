@@ -7,7 +7,7 @@ use crate::analysis::Tracker;
 use crate::output::Row;
 use crate::solver::HostState;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Format of `checkpoint.bin`: `MAGIC`, the payload length (u64 LE), the postcard payload, and
 /// an FNV-1a 64-bit checksum (u64 LE) of everything before it. A file that fails any of these
@@ -30,6 +30,35 @@ fn fnv1a64(bytes: &[u8]) -> u64 {
     h
 }
 
+/// Why a checkpoint could not be written or resumed from. Every refusal to resume says so and
+/// leaves the output folder as it is.
+#[derive(Debug, thiserror::Error)]
+pub enum CheckpointError {
+    #[error("checkpoint encode: {0}")]
+    Encode(postcard::Error),
+    /// Writing, flushing or renaming the file failed.
+    #[error("{}: {source}", path.display())]
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("cannot resume from {}: {source}", path.display())]
+    Unreadable {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{} is a checkpoint of another host version (format {found}), this host reads {}: refusing to resume", path.display(), String::from_utf8_lossy(MAGIC))]
+    OtherVersion { path: PathBuf, found: String },
+    #[error("{} is not a biaxial host checkpoint (bad magic bytes): refusing to resume", path.display())]
+    NotACheckpoint { path: PathBuf },
+    /// Truncated, wrong length, checksum mismatch or undecodable payload.
+    #[error("checkpoint {} is damaged ({why}): refusing to resume; delete it (and the output folder) to start over", path.display())]
+    Damaged { path: PathBuf, why: String },
+    /// The checkpoint belongs to another scene text.
+    #[error("{} was written for a different scene; refusing to resume", path.display())]
+    OtherScene { path: PathBuf },
+}
+
 #[derive(Serialize, Deserialize)]
 pub struct Checkpoint {
     pub scene_text: String,
@@ -43,7 +72,7 @@ pub struct Checkpoint {
 }
 
 /// The temporary file a checkpoint is written to before it is renamed over `path`.
-pub fn temp_path(path: &Path) -> std::path::PathBuf {
+pub fn temp_path(path: &Path) -> PathBuf {
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".partial");
     path.with_file_name(name)
@@ -52,15 +81,18 @@ pub fn temp_path(path: &Path) -> std::path::PathBuf {
 /// Write atomically: the whole file goes to [`temp_path`], is flushed to disk (`fsync`), and
 /// only then renamed over `path`, and the directory is flushed too. A crash or SIGKILL at any
 /// moment leaves either the previous checkpoint or the new one, never a mix.
-pub fn write(path: &Path, c: &Checkpoint) -> Result<(), String> {
-    let payload = postcard::to_stdvec(c).map_err(|e| format!("checkpoint encode: {e}"))?;
+pub fn write(path: &Path, c: &Checkpoint) -> Result<(), CheckpointError> {
+    let payload = postcard::to_stdvec(c).map_err(CheckpointError::Encode)?;
     let mut bytes = Vec::with_capacity(payload.len() + 24);
     bytes.extend_from_slice(MAGIC);
     bytes.extend_from_slice(&(payload.len() as u64).to_le_bytes());
     bytes.extend_from_slice(&payload);
     let sum = fnv1a64(&bytes);
     bytes.extend_from_slice(&sum.to_le_bytes());
-    let err = |e: std::io::Error| format!("{}: {e}", path.display());
+    let err = |source: std::io::Error| CheckpointError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
     let tmp = temp_path(path);
     {
         use std::io::Write;
@@ -97,28 +129,25 @@ pub fn write(path: &Path, c: &Checkpoint) -> Result<(), String> {
 }
 
 /// Read and check a checkpoint: magic, length and checksum first, then the decoding.
-pub fn read(path: &Path) -> Result<Checkpoint, String> {
-    let bytes =
-        std::fs::read(path).map_err(|e| format!("cannot resume from {}: {e}", path.display()))?;
-    let damaged = |why: String| {
-        format!(
-            "checkpoint {} is damaged ({why}): refusing to resume; delete it (and the output folder) to start over",
-            path.display()
-        )
+pub fn read(path: &Path) -> Result<Checkpoint, CheckpointError> {
+    let bytes = std::fs::read(path).map_err(|source| CheckpointError::Unreadable {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let damaged = |why: String| CheckpointError::Damaged {
+        path: path.to_path_buf(),
+        why,
     };
     if bytes.len() < 8 || &bytes[..8] != MAGIC {
         if bytes.len() >= 8 && &bytes[..6] == OLD_MAGIC {
-            return Err(format!(
-                "{} is a checkpoint of another host version (format {}), this host reads {}: refusing to resume",
-                path.display(),
-                String::from_utf8_lossy(&bytes[..8]),
-                String::from_utf8_lossy(MAGIC)
-            ));
+            return Err(CheckpointError::OtherVersion {
+                path: path.to_path_buf(),
+                found: String::from_utf8_lossy(&bytes[..8]).into_owned(),
+            });
         }
-        return Err(format!(
-            "{} is not a biaxial host checkpoint (bad magic bytes): refusing to resume",
-            path.display()
-        ));
+        return Err(CheckpointError::NotACheckpoint {
+            path: path.to_path_buf(),
+        });
     }
     if bytes.len() < 24 {
         return Err(damaged(format!("{} bytes, truncated", bytes.len())));

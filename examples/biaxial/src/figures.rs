@@ -2,12 +2,12 @@
 //! force networks of two RVEs (paper Fig. 4).
 
 use crate::output::Row;
-use crate::plot::{self, Canvas, Series, BLACK, BLUE, GREY, RED};
+use crate::plot::{self, Canvas, PlotError, Series, BLACK, BLUE, GREY, RED};
 use crate::solver::Fem;
 use std::path::Path;
 
 /// `q` and `εv` against the axial strain (two panels), strains in %.
-pub fn load_curve(path: &Path, rows: &[Row], title: &str) -> Result<(), String> {
+pub fn load_curve(path: &Path, rows: &[Row], title: &str) -> Result<(), PlotError> {
     let q: Vec<(f64, f64)> = rows
         .iter()
         .map(|r| (100.0 * r.axial_strain, r.deviatoric_stress / 1e3))
@@ -57,7 +57,7 @@ pub fn load_curve(path: &Path, rows: &[Row], title: &str) -> Result<(), String> 
 
 /// `Fa` and εq inside and outside the final high-strain zone along the run
 /// (analysis::band_history).
-pub fn band_history(path: &Path, h: &[crate::analysis::BandHistoryRow]) -> Result<(), String> {
+pub fn band_history(path: &Path, h: &[crate::analysis::BandHistoryRow]) -> Result<(), PlotError> {
     let pts = |f: &dyn Fn(&crate::analysis::BandHistoryRow) -> f64| -> Vec<(f64, f64)> {
         h.iter().map(|r| (100.0 * r.axial_strain, f(r))).collect()
     };
@@ -99,7 +99,7 @@ pub fn band_selection(
     rows: &[(f64, f64)],
     peak: Option<f64>,
     onset: Option<f64>,
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let pts: Vec<(f64, f64)> = rows.iter().map(|&(a, r)| (100.0 * a, r)).collect();
     let (a0, a1) = (
         pts.first().map_or(0.0, |p| p.0),
@@ -154,7 +154,7 @@ fn two_panels(
     path: &Path,
     top: (&str, &str, &[Series]),
     bottom: (&str, &str, &[Series]),
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let mut c = Canvas::new(900, 700);
     for (y0, h, (title, ylabel, series)) in [(0.0, 400.0, top), (400.0, 300.0, bottom)] {
         plot::chart(
@@ -205,7 +205,7 @@ pub fn contour(
     title: &str,
     label: &str,
     marks: &[Mark],
-) -> Result<(), String> {
+) -> Result<(), PlotError> {
     let m = &fem.mesh;
     let (cw, ch) = (560usize, 820usize);
     let mut c = Canvas::new(cw, ch);
@@ -303,7 +303,7 @@ pub type Panel = (String, Vec<[f64; 3]>, Vec<[f64; 5]>);
 
 /// Contact force networks of several RVEs side by side with one common force scale:
 /// line width ∝ normal force (max 9 px at the largest force of all panels).
-pub fn force_networks(path: &Path, panels: &[Panel]) -> Result<(), String> {
+pub fn force_networks(path: &Path, panels: &[Panel]) -> Result<(), PlotError> {
     let pw = 520usize;
     let mut c = Canvas::new(pw * panels.len().max(1), pw + 60);
     let fmax = panels

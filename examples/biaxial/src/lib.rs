@@ -11,6 +11,7 @@ pub mod backend;
 pub mod bifurcation;
 pub mod checkpoint;
 pub mod ellipticity;
+pub mod error;
 pub mod ffi;
 pub mod figures;
 pub mod linalg;

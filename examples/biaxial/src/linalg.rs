@@ -5,6 +5,24 @@
 //! band is preserved (cost `n b²`); a zero or non-finite pivot is reported as an error, on which
 //! the solver cuts the load increment back.
 
+/// Why a banded solve failed (the solver cuts the load increment back on either).
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum LinalgError {
+    /// A zero or non-finite pivot: the matrix is singular without pivoting (or not finite).
+    #[error("zero or non-finite pivot {pivot:e} at dof {dof}")]
+    Pivot { pivot: f64, dof: usize },
+    /// The back substitution produced a non-finite value.
+    #[error("non-finite solution at dof {dof}")]
+    NonFiniteSolution { dof: usize },
+}
+
+/// For the callers that still carry errors as text (the solver's `?`).
+impl From<LinalgError> for String {
+    fn from(e: LinalgError) -> String {
+        e.to_string()
+    }
+}
+
 /// `n × n` matrix stored by rows within `|i - j| <= b`.
 #[derive(Clone, Debug)]
 pub struct Band {
@@ -56,18 +74,18 @@ impl Band {
             .collect()
     }
     /// Factorize in place and solve `A x = rhs` (rhs overwritten by x; used by the tests).
-    pub fn solve(mut self, rhs: &mut [f64]) -> Result<(), String> {
+    pub fn solve(mut self, rhs: &mut [f64]) -> Result<(), LinalgError> {
         self.factor()?;
         self.solve_factored(rhs)
     }
 
     /// LU factorization in place (unit lower triangle below the diagonal, U on and above).
-    pub fn factor(&mut self) -> Result<(), String> {
+    pub fn factor(&mut self) -> Result<(), LinalgError> {
         let (n, b) = (self.n, self.b);
         for k in 0..n {
             let p = self.a[self.idx(k, k)];
             if !(p.is_finite() && p != 0.0) {
-                return Err(format!("zero or non-finite pivot {p:e} at dof {k}"));
+                return Err(LinalgError::Pivot { pivot: p, dof: k });
             }
             let hi = (k + b + 1).min(n);
             for i in (k + 1)..hi {
@@ -88,7 +106,7 @@ impl Band {
     }
 
     /// Solve with a matrix factorized by [`Band::factor`].
-    pub fn solve_factored(&self, rhs: &mut [f64]) -> Result<(), String> {
+    pub fn solve_factored(&self, rhs: &mut [f64]) -> Result<(), LinalgError> {
         let (n, b) = (self.n, self.b);
         for k in 0..n {
             let hi = (k + b + 1).min(n);
@@ -107,7 +125,7 @@ impl Band {
             }
             rhs[k] = s / self.a[self.idx(k, k)];
             if !rhs[k].is_finite() {
-                return Err(format!("non-finite solution at dof {k}"));
+                return Err(LinalgError::NonFiniteSolution { dof: k });
             }
         }
         Ok(())

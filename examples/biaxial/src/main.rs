@@ -108,6 +108,7 @@ fn main() {
     };
     let result = if cli.builtin_elastic {
         scene::Scene::from_toml(&text)
+            .map_err(Into::into)
             .and_then(|s| run::builtin_elastic(&s).and_then(|b| run::run_with(&text, &s, &opts, b)))
     } else {
         run::run(&text, &opts)

@@ -10,6 +10,43 @@ pub const GREY: Rgb = [170, 170, 170];
 pub const BLUE: Rgb = [31, 90, 180];
 pub const RED: Rgb = [200, 40, 30];
 
+/// Why a picture could not be written. (Display and Error by hand, not `thiserror`: this file is
+/// also compiled into the `study` example of the root crate through `#[path]`.)
+#[derive(Debug)]
+pub enum PlotError {
+    /// The file could not be created.
+    Create {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+    /// The PNG encoder failed (header or data).
+    Encode(png::EncodingError),
+}
+
+impl std::fmt::Display for PlotError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PlotError::Create { path, source } => write!(f, "{}: {source}", path.display()),
+            PlotError::Encode(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for PlotError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            PlotError::Create { source, .. } => Some(source),
+            PlotError::Encode(e) => Some(e),
+        }
+    }
+}
+
+impl From<PlotError> for String {
+    fn from(e: PlotError) -> String {
+        e.to_string()
+    }
+}
+
 /// An RGB image.
 pub struct Canvas {
     pub w: usize,
@@ -138,18 +175,21 @@ impl Canvas {
     pub fn text_width(s: &str, scale: usize) -> f64 {
         (s.chars().count() * 8 * scale) as f64
     }
-    pub fn save(&self, path: &Path) -> Result<(), String> {
-        let f = std::fs::File::create(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    pub fn save(&self, path: &Path) -> Result<(), PlotError> {
+        let f = std::fs::File::create(path).map_err(|source| PlotError::Create {
+            path: path.to_path_buf(),
+            source,
+        })?;
         let mut enc = png::Encoder::new(std::io::BufWriter::new(f), self.w as u32, self.h as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        let mut wr = enc.write_header().map_err(|e| e.to_string())?;
+        let mut wr = enc.write_header().map_err(PlotError::Encode)?;
         let data: Vec<u8> = self
             .px
             .iter()
             .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
             .collect();
-        wr.write_image_data(&data).map_err(|e| e.to_string())?;
+        wr.write_image_data(&data).map_err(PlotError::Encode)?;
         Ok(())
     }
 }

@@ -53,12 +53,27 @@ pub struct GaussData {
     pub x: [f64; 2],
 }
 
+/// An element that cannot be integrated.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+pub enum ElementError {
+    /// The element is inverted or degenerate at a Gauss point (`det J ≤ 0` or NaN).
+    #[error("element with non-positive Jacobian {det:e}")]
+    Jacobian { det: f64 },
+}
+
+/// For the callers that still carry errors as text (the solver's `?`).
+impl From<ElementError> for String {
+    fn from(e: ElementError) -> String {
+        e.to_string()
+    }
+}
+
 /// Gauss data of an element with node coordinates `xy` and strain operator `formulation`.
 /// Errors on a non-positive Jacobian.
 pub fn element_gauss_with(
     xy: &[[f64; 2]; 4],
     formulation: Formulation,
-) -> Result<[GaussData; 4], String> {
+) -> Result<[GaussData; 4], ElementError> {
     let mut out = [GaussData {
         dn: [[0.0; 2]; 4],
         b: [[0.0; 8]; 3],
@@ -83,7 +98,7 @@ pub fn element_gauss_with(
         }
         let det = j[0][0] * j[1][1] - j[0][1] * j[1][0];
         if !(det > 0.0) {
-            return Err(format!("element with non-positive Jacobian {det:e}"));
+            return Err(ElementError::Jacobian { det });
         }
         let inv = [
             [j[1][1] / det, -j[0][1] / det],

@@ -3,8 +3,9 @@
 use crate::analysis::{self, Tracker};
 use crate::backend::MaterialBackend;
 use crate::bifurcation;
-use crate::checkpoint::{self, Checkpoint};
+use crate::checkpoint::{self, Checkpoint, CheckpointError};
 use crate::ellipticity::{self, Ellipticity};
+use crate::error::{HostError, SceneError};
 use crate::figures;
 use crate::output::{self, deviatoric_strain, CellFields, Row};
 use crate::scene::{BranchMode, Scene};
@@ -48,25 +49,29 @@ pub fn open_plugin(
     scene: &Scene,
     lib: Option<&Path>,
     n: usize,
-) -> Result<Box<dyn MaterialBackend>, String> {
+) -> Result<Box<dyn MaterialBackend>, HostError> {
     let path = crate::ffi::resolve_library(lib);
-    let l = crate::ffi::Library::open(&path).map_err(|e| e.to_string())?;
-    let p = crate::ffi::Plugin::new(l, &scene.material_text(), n).map_err(|e| e.to_string())?;
+    let l = crate::ffi::Library::open(&path)?;
+    let p = crate::ffi::Plugin::new(l, &scene.material_text(), n)?;
     Ok(Box::new(p))
 }
 
 /// The in-host linear-elastic backend built from `material.law.{young, poisson, initial_stress}`
 /// (development and cross-checks of the plugin's `linear_elastic` law).
-pub fn builtin_elastic(scene: &Scene) -> Result<Box<dyn MaterialBackend>, String> {
+pub fn builtin_elastic(scene: &Scene) -> Result<Box<dyn MaterialBackend>, HostError> {
     let law = scene
         .material
         .get("law")
         .and_then(|v| v.as_table())
-        .ok_or("material.law missing")?;
-    let num = |k: &str| -> Result<f64, String> {
+        .ok_or_else(|| SceneError::Invalid("material.law missing".into()))?;
+    let num = |k: &str| -> Result<f64, SceneError> {
         law.get(k)
             .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
-            .ok_or_else(|| format!("material.law.{k} missing for the builtin elastic backend"))
+            .ok_or_else(|| {
+                SceneError::Invalid(format!(
+                    "material.law.{k} missing for the builtin elastic backend"
+                ))
+            })
     };
     let mut s0 = [0.0; 3];
     if let Some(a) = law.get("initial_stress").and_then(|v| v.as_array()) {
@@ -87,7 +92,7 @@ pub fn builtin_elastic(scene: &Scene) -> Result<Box<dyn MaterialBackend>, String
 }
 
 /// Run the scene with the grainmat plugin.
-pub fn run(scene_text: &str, opts: &Options) -> Result<RunResult, String> {
+pub fn run(scene_text: &str, opts: &Options) -> Result<RunResult, HostError> {
     let scene = Scene::from_toml(scene_text)?;
     let n = 4 * scene.mesh.nx * scene.mesh.ny;
     let backend = open_plugin(&scene, opts.lib.as_deref(), n)?;
@@ -148,11 +153,11 @@ impl Ctx<'_> {
         s: &Solver,
         pvd: &mut Vec<(f64, String)>,
         ellipticity: Option<&Ellipticity>,
-    ) -> Result<(), String> {
+    ) -> Result<(), HostError> {
         if !self.scene.output.vtu {
             return Ok(());
         }
-        let states = s.mat.states().map_err(|e| e.to_string())?;
+        let states = s.mat.states()?;
         let name = format!("biaxial_{:05}.vtu", s.state.increments);
         output::write_vtu(
             &self.out.join(&name),
@@ -165,11 +170,10 @@ impl Ctx<'_> {
                 states: &states,
                 ellipticity,
             },
-        )
-        .map_err(|e| e.to_string())?;
+        )?;
         pvd.retain(|(_, f)| *f != name);
         pvd.push((s.state.axial_strain, name));
-        output::write_pvd(&self.out.join("biaxial.pvd"), pvd).map_err(|e| e.to_string())
+        Ok(output::write_pvd(&self.out.join("biaxial.pvd"), pvd)?)
     }
 
     /// Measure the loss-of-ellipticity indicators after a converged increment, fill the row's
@@ -181,7 +185,7 @@ impl Ctx<'_> {
         res: &IncrementResult,
         row: &mut Row,
         rows: &[Row],
-    ) -> Result<Option<Ellipticity>, String> {
+    ) -> Result<Option<Ellipticity>, HostError> {
         let e = match ellipticity::probe(
             &mut *solver.mat,
             &res.dstrain,
@@ -228,7 +232,7 @@ impl Ctx<'_> {
 
     /// Branch switching (`solver.branch_switch`): the critical mode of the measured stiffness,
     /// scaled to `b` × the nominal platen displacement, becomes the next increment's first trial.
-    fn switch_branch(&self, solver: &mut Solver, e: &Ellipticity, b: f64) -> Result<(), String> {
+    fn switch_branch(&self, solver: &mut Solver, e: &Ellipticity, b: f64) -> Result<(), HostError> {
         let (mode, ratio, note) = match self.scene.solver.branch_mode {
             BranchMode::Kernel => {
                 let re = bifurcation::spectrum_real_parts(self.fem, &e.measured)?;
@@ -294,7 +298,7 @@ impl Ctx<'_> {
         Ok(())
     }
 
-    fn contours(&self, s: &Solver, tag: &str, marks: &[figures::Mark]) -> Result<(), String> {
+    fn contours(&self, s: &Solver, tag: &str, marks: &[figures::Mark]) -> Result<(), HostError> {
         let eq: Vec<f64> = s.state.strain.iter().map(deviatoric_strain).collect();
         let pct = 100.0 * s.state.axial_strain;
         figures::contour(
@@ -307,7 +311,7 @@ impl Ctx<'_> {
             marks,
         )?;
         if let Some(k) = self.fa {
-            let st = s.mat.states().map_err(|e| e.to_string())?;
+            let st = s.mat.states()?;
             let fa: Vec<f64> = st.iter().map(|v| v[k]).collect();
             figures::contour(
                 &self.out.join(format!("fa_{tag}.png")),
@@ -329,10 +333,13 @@ pub fn run_with(
     scene: &Scene,
     opts: &Options,
     backend: Box<dyn MaterialBackend>,
-) -> Result<RunResult, String> {
+) -> Result<RunResult, HostError> {
     let t_start = Instant::now();
     let out = opts.out.as_path();
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(|source| HostError::OutputDir {
+        path: out.to_path_buf(),
+        source,
+    })?;
     let library = backend.describe();
     let fem = Fem::new(scene)?;
     let mut solver = Solver::new(&fem, scene, backend)?;
@@ -343,7 +350,7 @@ pub fn run_with(
         solver
             .mat
             .critical_band(&[1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
-            .map_err(|e| format!("output.ellipticity_every: {e}"))?;
+            .map_err(HostError::NoCriticalBand)?;
     }
     let ctx = Ctx {
         fem: &fem,
@@ -365,12 +372,9 @@ pub fn run_with(
     if opts.resume {
         let c = checkpoint::read(&ckpt_path)?;
         if c.scene_text != scene_text {
-            return Err(format!(
-                "{} was written for a different scene; refusing to resume",
-                ckpt_path.display()
-            ));
+            return Err(CheckpointError::OtherScene { path: ckpt_path }.into());
         }
-        solver.mat.load(&c.points).map_err(|e| e.to_string())?;
+        solver.mat.load(&c.points)?;
         solver.state = c.host;
         solver.material_time = c.material_s;
         rows = c.rows;
@@ -382,7 +386,7 @@ pub fn run_with(
         rows = vec![ctx.row(&solver, None, &reac, 0.0)];
         tracker = Tracker::default();
         pvd = Vec::new();
-        output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
+        output::write_csv(&out.join("curve.csv"), &rows)?;
         ctx.save_vtu(&solver, &mut pvd, last_ellipticity.as_ref())?;
     }
     let target = scene.loading.axial_strain;
@@ -452,7 +456,7 @@ pub fn run_with(
         // every point's Fa after this increment (the band history, and the onset's Fa)
         let fa_now: Option<Vec<f64>> = match ctx.fa {
             Some(k) => {
-                let st = solver.mat.states().map_err(|e| e.to_string())?;
+                let st = solver.mat.states()?;
                 Some(st.iter().map(|v| v[k]).collect())
             }
             None => None,
@@ -495,7 +499,7 @@ pub fn run_with(
             }
             tracker.snapshots.push(snap);
         }
-        output::write_csv(&out.join("curve.csv"), &rows).map_err(|e| e.to_string())?;
+        output::write_csv(&out.join("curve.csv"), &rows)?;
         let done = solver.state.axial_strain >= target * (1.0 - 1e-12);
         let stop_next = opts
             .stop_after
@@ -503,7 +507,7 @@ pub fn run_with(
         if solver.state.increments % save_every == 0 || done || stop_next {
             ctx.save_vtu(&solver, &mut pvd, last_ellipticity.as_ref())?;
             if scene.output.checkpoint {
-                let points = solver.mat.save().map_err(|e| e.to_string())?;
+                let points = solver.mat.save()?;
                 checkpoint::write(
                     &ckpt_path,
                     &Checkpoint {
@@ -524,7 +528,7 @@ pub fn run_with(
 
     // ---- analysis and pictures
     let st = &solver.state;
-    let states = solver.mat.states().map_err(|e| e.to_string())?;
+    let states = solver.mat.states()?;
     let band_field = tracker.band_field(&st.strain);
     let band = analysis::fit_band(&fem, &band_field, scene.analysis.band_fraction);
     let (mut peak_q, mut peak_e) = (f64::MIN, 0.0);
@@ -573,8 +577,7 @@ pub fn run_with(
                 h.axial_strain, h.fa_inside, h.fa_outside, h.eps_q_inside, h.eps_q_outside
             ));
         }
-        output::write_atomic(&out.join("fa_history.csv"), csv.as_bytes())
-            .map_err(|e| e.to_string())?;
+        output::write_atomic(&out.join("fa_history.csv"), csv.as_bytes())?;
         let (excess, at) = history
             .iter()
             .map(|h| (h.fa_inside - h.fa_outside, h.axial_strain))
@@ -604,8 +607,7 @@ pub fn run_with(
         for (a, r) in &selection {
             csv.push_str(&format!("{a:e},{r:e}\n"));
         }
-        output::write_atomic(&out.join("band_selection.csv"), csv.as_bytes())
-            .map_err(|e| e.to_string())?;
+        output::write_atomic(&out.join("band_selection.csv"), csv.as_bytes())?;
         let at = |strain: f64| {
             selection
                 .iter()
@@ -661,11 +663,11 @@ pub fn run_with(
             },
         ];
         ctx.contours(&solver, "final", &marks)?;
-        let pa = solver.mat.particles(outside).map_err(|e| e.to_string())?;
+        let pa = solver.mat.particles(outside)?;
         if !pa.is_empty() {
-            let ca = solver.mat.contacts(outside).map_err(|e| e.to_string())?;
-            let pb_ = solver.mat.particles(inside).map_err(|e| e.to_string())?;
-            let cb = solver.mat.contacts(inside).map_err(|e| e.to_string())?;
+            let ca = solver.mat.contacts(outside)?;
+            let pb_ = solver.mat.particles(inside)?;
+            let cb = solver.mat.contacts(inside)?;
             networks = Some(ForceNetworks {
                 outside_gp: outside,
                 inside_gp: inside,
@@ -747,14 +749,16 @@ pub fn run_with(
         localization_window: scene.analysis.localization_window,
     };
     // Through a Value: its keys are sorted, so the file's key order does not follow the struct.
-    let summary = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+    let summary = serde_json::to_value(&summary)?;
     output::write_atomic(
         &out.join("summary.json"),
         serde_json::to_string_pretty(&summary).unwrap().as_bytes(),
-    )
-    .map_err(|e| e.to_string())?;
+    )?;
     if let Some(e) = failure {
-        return Err(format!("run failed ({}): {e}", out.display()));
+        return Err(HostError::Failed {
+            out: out.to_path_buf(),
+            message: e,
+        });
     }
     Ok(RunResult {
         summary,

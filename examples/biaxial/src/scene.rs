@@ -307,23 +307,39 @@ pub const PRESETS: &[(&str, &str)] = &[
     ),
 ];
 
+/// Why a scene (or a preset name) was refused.
+#[derive(Clone, Debug, thiserror::Error)]
+pub enum SceneError {
+    #[error("unknown preset '{name}' (available: {})", available.join(", "))]
+    UnknownPreset {
+        name: String,
+        available: Vec<&'static str>,
+    },
+    /// Not TOML, a key of the wrong type or an unknown key (the parser names it).
+    #[error("scene: {0}")]
+    Parse(#[from] toml::de::Error),
+    /// A value out of its range; the message names the key and the range.
+    #[error("{0}")]
+    Invalid(String),
+}
+
 /// Text of a preset by name.
-pub fn preset(name: &str) -> Result<&'static str, String> {
+pub fn preset(name: &str) -> Result<&'static str, SceneError> {
     PRESETS
         .iter()
         .find(|(n, _)| *n == name)
         .map(|(_, t)| *t)
-        .ok_or_else(|| {
-            let names: Vec<_> = PRESETS.iter().map(|(n, _)| *n).collect();
-            format!("unknown preset '{name}' (available: {})", names.join(", "))
+        .ok_or_else(|| SceneError::UnknownPreset {
+            name: name.to_string(),
+            available: PRESETS.iter().map(|(n, _)| *n).collect(),
         })
 }
 
 impl Scene {
     /// Parse and validate a scene from TOML text.
-    pub fn from_toml(text: &str) -> Result<Scene, String> {
-        let s: Scene = toml::from_str(text).map_err(|e| format!("scene: {e}"))?;
-        s.validate()?;
+    pub fn from_toml(text: &str) -> Result<Scene, SceneError> {
+        let s: Scene = toml::from_str(text)?;
+        s.validate().map_err(SceneError::Invalid)?;
         Ok(s)
     }
 

@@ -483,7 +483,16 @@ fn resume_is_identical(preset_name: &str, stop: usize) {
     assert_same_run(&full, &resumed);
     // a checkpoint of another scene is refused
     let other = set(&text, "axial_strain", "0.03");
-    assert!(run::run(&other, &o).is_err());
+    let e = run::run(&other, &o).err().expect("another scene's checkpoint");
+    assert!(
+        matches!(
+            e,
+            biaxial::error::HostError::Checkpoint(
+                biaxial::error::CheckpointError::OtherScene { .. }
+            )
+        ),
+        "{e}"
+    );
     done(&[
         &format!("{preset_name}-full"),
         &format!("{preset_name}-resumed"),
@@ -582,15 +591,20 @@ fn critical_mode_of_the_assembled_stiffness() {
 fn branch_switch_needs_the_ellipticity_probe() {
     let text = set(&preset("quick"), "line_search", "2\nbranch_switch = 0.3");
     let e = scene::Scene::from_toml(&text).unwrap_err();
-    assert!(e.contains("ellipticity_every"), "{e}");
+    assert!(matches!(e, scene::SceneError::Invalid(_)), "{e:?}");
+    assert!(e.to_string().contains("ellipticity_every"), "{e}");
     let ok = set(&text, "ellipticity_every", "2");
     assert!(scene::Scene::from_toml(&ok).is_ok());
     let neg = set(&ok, "branch_switch", "-1");
     assert!(scene::Scene::from_toml(&neg)
         .unwrap_err()
+        .to_string()
         .contains("branch_switch"));
     let mode = set(&ok, "branch_switch", "0.3\nbranch_mode = \"sideways\"");
-    assert!(scene::Scene::from_toml(&mode).is_err());
+    // an unknown mode is refused by the parser, naming the value
+    let e = scene::Scene::from_toml(&mode).unwrap_err();
+    assert!(matches!(e, scene::SceneError::Parse(_)), "{e:?}");
+    assert!(e.to_string().contains("sideways"), "{e}");
 }
 
 #[test]
@@ -610,7 +624,7 @@ fn snapshot_and_onset_window_settings_are_validated() {
         "snapshots = [nan]",
     ] {
         let e = scene::Scene::from_toml(&with(bad)).unwrap_err();
-        assert!(e.contains("output.snapshots"), "{bad}: {e}");
+        assert!(e.to_string().contains("output.snapshots"), "{bad}: {e}");
     }
     let window = |w: &str| format!("{base}\n[analysis]\nlocalization_window = {w}\n");
     assert_eq!(
@@ -622,7 +636,7 @@ fn snapshot_and_onset_window_settings_are_validated() {
     );
     for bad in ["-1e-3", "inf"] {
         let e = scene::Scene::from_toml(&window(bad)).unwrap_err();
-        assert!(e.contains("localization_window"), "{bad}: {e}");
+        assert!(e.to_string().contains("localization_window"), "{bad}: {e}");
     }
     // the snapshot bookkeeping: due once, in order, each target once
     let mut t = analysis::Tracker::default();
