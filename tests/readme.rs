@@ -68,11 +68,7 @@ fn anchors(text: &str) -> std::collections::HashSet<String> {
             })
             .collect();
         let n = seen.entry(slug.clone()).or_insert(0);
-        out.insert(if *n == 0 {
-            slug
-        } else {
-            format!("{slug}-{n}")
-        });
+        out.insert(if *n == 0 { slug } else { format!("{slug}-{n}") });
         *n += 1;
     }
     out
@@ -118,5 +114,8 @@ fn documentation_links_point_at_files_that_exist() {
         }
     }
     assert!(links > 100, "only {links} relative links found");
-    assert!(missing.is_empty(), "links to missing files or headings: {missing:#?}");
+    assert!(
+        missing.is_empty(),
+        "links to missing files or headings: {missing:#?}"
+    );
 }

@@ -483,7 +483,9 @@ fn resume_is_identical(preset_name: &str, stop: usize) {
     assert_same_run(&full, &resumed);
     // a checkpoint of another scene is refused
     let other = set(&text, "axial_strain", "0.03");
-    let e = run::run(&other, &o).err().expect("another scene's checkpoint");
+    let e = run::run(&other, &o)
+        .err()
+        .expect("another scene's checkpoint");
     assert!(
         matches!(
             e,
