@@ -2,8 +2,8 @@
 //! brings the host's modules and these helpers into scope.
 
 pub use crate::{
-    analysis, backend, bifurcation, checkpoint, ellipticity, ffi, figures, linalg, mesh, output,
-    plot, q1, run, scene, solver,
+    analysis, backend, bifurcation, checkpoint, ellipticity, error, ffi, figures, linalg, mesh,
+    output, plot, q1, run, scene, solver,
 };
 pub use std::path::PathBuf;
 
