@@ -119,3 +119,16 @@ fn documentation_links_point_at_files_that_exist() {
         "links to missing files or headings: {missing:#?}"
     );
 }
+
+/// docs/c-abi.md opens with the README's C quick start (tests/capi_c.rs compiles and runs that
+/// one), so the reference cannot drift from the program the tests check.
+#[test]
+fn the_c_abi_reference_shows_the_tested_c_host() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let first_c_block = |text: &str| -> String {
+        let start = text.find("```c\n").expect("a ```c block") + 5;
+        text[start..start + text[start..].find("```").unwrap()].to_string()
+    };
+    let abi = std::fs::read_to_string(root.join("docs/c-abi.md")).unwrap();
+    assert_eq!(first_c_block(&abi), first_c_block(&readme()));
+}
