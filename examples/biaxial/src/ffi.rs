@@ -90,6 +90,9 @@ struct Api {
     last_error: unsafe extern "C" fn(*mut c_char, usize) -> usize,
     /// Optional (a newer entry point): `None` if the library does not export it.
     critical_band: Option<unsafe extern "C" fn(*const f64, f64, *mut f64) -> Status>,
+    /// Optional (a newer entry point): the scene's warnings.
+    model_warnings:
+        Option<unsafe extern "C" fn(*const GmModel, *mut c_char, usize, *mut usize) -> Status>,
 }
 
 /// ABI version this host was written against: the package version, encoded as the header's
@@ -215,6 +218,7 @@ impl Library {
                 point_contacts: symbol(&h, "gm_point_contacts")?,
                 last_error: symbol(&h, "gm_last_error")?,
                 critical_band: symbol(&h, "gm_critical_band").ok(),
+                model_warnings: symbol(&h, "gm_model_warnings").ok(),
             }
         };
         // Never dlclose (see the module comment): give up the handle without closing it.
@@ -308,6 +312,31 @@ impl Plugin {
             me.points.push(p);
         }
         Ok(me)
+    }
+
+    /// The scene's warnings (`gm_model_warnings`; none from a library without it).
+    pub fn warnings(&self) -> Result<Vec<String>, MatError> {
+        let Some(f) = self.lib.api.model_warnings else {
+            return Ok(Vec::new());
+        };
+        let mut need = 0usize;
+        // SAFETY: model live; NULL/0 is a size query.
+        let st = unsafe { f(self.model, std::ptr::null_mut(), 0, &mut need) };
+        self.lib.check(st, "gm_model_warnings")?;
+        let mut buf = vec![0u8; need.max(1)];
+        // SAFETY: buf writable for buf.len() bytes.
+        let st = unsafe {
+            f(
+                self.model,
+                buf.as_mut_ptr() as *mut c_char,
+                buf.len(),
+                &mut need,
+            )
+        };
+        self.lib.check(st, "gm_model_warnings")?;
+        let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
+        let text = String::from_utf8_lossy(&buf[..end]).into_owned();
+        Ok(text.lines().map(str::to_owned).collect())
     }
 
     fn query_names(&self) -> Result<Vec<String>, MatError> {

@@ -53,6 +53,10 @@ pub fn open_plugin(
     let path = crate::ffi::resolve_library(lib);
     let l = crate::ffi::Library::open(&path)?;
     let p = crate::ffi::Plugin::new(l, &scene.material_text(), n)?;
+    // Settings that run but may surprise: said once, also in quiet runs.
+    for w in p.warnings()? {
+        eprintln!("grainmat warning: {w}");
+    }
     Ok(Box::new(p))
 }
 

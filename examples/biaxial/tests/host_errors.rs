@@ -184,3 +184,18 @@ fn numerical_and_picture_errors_name_where() {
         "{e}"
     );
 }
+
+#[test]
+fn the_plugin_hands_the_host_its_scene_warnings() {
+    let lib = || ffi::Library::open(&lib_path()).expect("load libgrainmat");
+    let dem = |extra: &str| {
+        format!("threads = 1\n[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = 40\n{extra}")
+    };
+    // The paper's contact stiffness: nothing to say.
+    let quiet = ffi::Plugin::new(lib(), &dem(""), 1).expect("model");
+    assert!(quiet.warnings().expect("warnings").is_empty());
+    // Soft contacts: the run goes on, the host is told why its results may be soft.
+    let soft = ffi::Plugin::new(lib(), &dem("[law.rve.contact]\nec = 2.5e7\n"), 1).expect("model");
+    let w = soft.warnings().expect("warnings");
+    assert!(w.len() == 1 && w[0].contains("mean overlap"), "{w:?}");
+}
