@@ -30,51 +30,75 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Instant;
 
+/// Long runs at the extremes: a DEM run of bounded energy and stress, the biaxial host to large
+/// strain, and the check of a host's curve.
+#[derive(clap::Parser)]
+#[command(name = "long_run")]
+enum LongRun {
+    /// A packed RVE driven for STEPS DEM steps through three phases.
+    Dem {
+        /// DEM steps (a number, e.g. 1e6).
+        #[arg(default_value = "1e6", value_parser = parse_count)]
+        steps: u64,
+        /// Discs of the RVE.
+        #[arg(default_value_t = 400)]
+        count: usize,
+    },
+    /// The Rust Q1 host's `quick` preset taken to AXIAL_STRAIN.
+    Biaxial {
+        #[arg(default_value_t = 0.15)]
+        axial_strain: f64,
+        #[arg(default_value = "out/long-run-biaxial")]
+        out_dir: PathBuf,
+        /// `solver.accept_tolerance` (the preset's when not given).
+        accept_tolerance: Option<f64>,
+        /// TOML appended to the preset (`\n` for new lines).
+        #[arg(default_value = "")]
+        extra_toml: String,
+    },
+    /// Increments, last axial strain and non-finite columns of OUT_DIR/curve.csv.
+    CheckCurve { out_dir: PathBuf },
+}
+
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    match args.first().map(String::as_str) {
-        Some("dem") => {
-            let steps = args.get(1).map_or(1_000_000, |s| parse_count(s));
-            let count = args.get(2).map_or(400, |s| parse_count(s) as usize);
+    use clap::Parser;
+    match LongRun::parse() {
+        LongRun::Dem { steps, count } => {
             let r = dem_long_run(steps, count);
             println!("{}", serde_json::to_string_pretty(&r).unwrap());
             if !r.ok {
                 std::process::exit(1);
             }
         }
-        Some("biaxial") => {
-            let strain: f64 = args
-                .get(1)
-                .map_or(0.15, |s| s.parse().expect("AXIAL_STRAIN"));
-            let out = PathBuf::from(
-                args.get(2)
-                    .cloned()
-                    .unwrap_or_else(|| "out/long-run-biaxial".into()),
-            );
-            let accept: Option<f64> = args.get(3).map(|s| s.parse().expect("ACCEPT_TOLERANCE"));
-            let extra = args.get(4).map(String::as_str).unwrap_or("");
-            std::process::exit(biaxial_long_run(strain, accept, extra, &out));
+        LongRun::Biaxial {
+            axial_strain,
+            out_dir,
+            accept_tolerance,
+            extra_toml,
+        } => {
+            std::process::exit(biaxial_long_run(
+                axial_strain,
+                accept_tolerance,
+                &extra_toml,
+                &out_dir,
+            ));
         }
-        Some("check-curve") => {
-            let dir = PathBuf::from(args.get(1).expect("OUT_DIR"));
-            let (rows, last, bad) = check_curve(&dir.join("curve.csv"));
+        LongRun::CheckCurve { out_dir } => {
+            let (rows, last, bad) = check_curve(&out_dir.join("curve.csv"));
             println!(
                 "{rows} increments, last axial strain {last:.5}, non-finite mechanical column: {bad}, checkpoint: {}",
-                dir.join("checkpoint.bin").exists()
+                out_dir.join("checkpoint.bin").exists()
             );
             std::process::exit(i32::from(bad));
-        }
-        _ => {
-            eprintln!(
-                "usage: long_run dem [STEPS] [COUNT] | long_run biaxial [AXIAL_STRAIN] [OUT_DIR] [ACCEPT_TOLERANCE] [EXTRA_TOML] | long_run check-curve OUT_DIR"
-            );
-            std::process::exit(2);
         }
     }
 }
 
-fn parse_count(s: &str) -> u64 {
-    s.parse::<f64>().expect("a number") as u64
+fn parse_count(s: &str) -> Result<u64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v >= 1.0 && v.is_finite() => Ok(v as u64),
+        _ => Err(format!("{s} is not a count >= 1")),
+    }
 }
 
 /// What the DEM long run measured.
