@@ -243,6 +243,60 @@ impl Fem {
     }
 }
 
+/// The acceptance rule common to every host (docs/hosts.md): `solver.accept_tolerance` is stated
+/// for the reference discretization, Q1 with 2×2 Gauss points (`mesh.element = "full"`) on the
+/// preset's mesh, and a host scales it by the footprint ratio of its own discretization.
+///
+/// Footprint of a discretization: for each unit Voigt stress `e_k` (σxx, σyy, σxy) at one point
+/// `g` alone, `φ_gk = ‖(w_g B_gᵀ e_k)_free‖` — the norm over the free dofs of the nodal force
+/// that a unit stress jump at that point alone leaves in the residual — relative to `‖F(−I)‖`,
+/// the norm (all dofs) of the nodal forces of the homogeneous state `σ = −1 Pa` (the reference
+/// norm `‖[f_ext, R]‖` of the relative residual in that state, per pascal). Returns
+/// `[max_g φ_gk / ‖F(−I)‖]` for k = xx, yy, xy.
+pub fn footprint(fem: &Fem) -> [f64; 3] {
+    let f0 = fem.internal_force(&vec![[-1.0, -1.0, 0.0]; fem.n_gps()]);
+    let reference = norm(&f0);
+    let mut phi = [0.0f64; 3];
+    for (e, conn) in fem.mesh.elems.iter().enumerate() {
+        for gd in &fem.gauss[e] {
+            for (k, p) in phi.iter_mut().enumerate() {
+                let mut s2 = 0.0;
+                for (a, &n) in conn.iter().enumerate() {
+                    for i in 0..2 {
+                        if !fem.is_fixed[2 * n + i] {
+                            let f = gd.wdet * gd.b[k][2 * a + i];
+                            s2 += f * f;
+                        }
+                    }
+                }
+                *p = p.max(s2.sqrt());
+            }
+        }
+    }
+    phi.map(|p| p / reference)
+}
+
+/// The footprint ratio `ρ = max_k footprint_k(host) / footprint_k(Q1)`, rounded to 0.01 (so that
+/// hosts of one discretization get one factor whatever their round-off): the factor of
+/// `accept_tolerance` under the common acceptance rule. The reference is built by the same
+/// routine on the same mesh with `mesh.element = "full"`, so the standard Q1 host has ρ = 1
+/// exactly. B-bar (`"bbar"`) changes only the normal rows of `B`, which lowers their footprints
+/// (0.93× and 0.95× on the `fast` mesh), and keeps the shear row: ρ = 1 as well.
+pub fn footprint_ratio(fem: &Fem, scene: &Scene) -> Result<f64, String> {
+    let host = footprint(fem);
+    let reference = if scene.mesh.element == q1::Formulation::Full {
+        host
+    } else {
+        let mut q1_scene = scene.clone();
+        q1_scene.mesh.element = q1::Formulation::Full;
+        footprint(&Fem::with_mesh(&q1_scene, fem.mesh.clone())?)
+    };
+    let raw = (0..3)
+        .map(|k| host[k] / reference[k])
+        .fold(0.0f64, f64::max);
+    Ok((100.0 * raw).round() / 100.0)
+}
+
 fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
@@ -322,6 +376,8 @@ pub struct Solver<'a> {
     pub nominal_increment: f64,
     pub min_increment: f64,
     pub verbose: bool,
+    /// The footprint ratio ρ of this discretization ([`footprint_ratio`]; 1 for Q1).
+    pub footprint_ratio: f64,
     /// DEM steps of all evaluations since the start of the current `step` (failed attempts too).
     step_dem: f64,
 }
@@ -367,6 +423,7 @@ impl<'a> Solver<'a> {
         };
         mat.revert().map_err(|e| e.to_string())?;
         let material_time = t0.elapsed().as_secs_f64();
+        let footprint_ratio = footprint_ratio(fem, scene)?;
         let state = HostState {
             u: vec![0.0; fem.mesh.n_dofs()],
             strain: vec![[0.0; 3]; n],
@@ -398,6 +455,7 @@ impl<'a> Solver<'a> {
             nominal_increment: scene.loading.increment,
             min_increment: scene.loading.min_increment,
             verbose: false,
+            footprint_ratio,
             step_dem: 0.0,
         })
     }
@@ -623,9 +681,10 @@ impl<'a> Solver<'a> {
                 recent > STAGNATION_IMPROVEMENT * before
             };
             let last = it == self.cfg.max_iterations || stagnated;
-            let accept_loose = last
-                && self.cfg.accept_tolerance > self.cfg.tolerance
-                && ev.norm < self.cfg.accept_tolerance;
+            // the common acceptance rule: accept_tolerance is stated for Q1, scaled by ρ
+            let accept_tolerance = self.cfg.accept_tolerance * self.footprint_ratio;
+            let accept_loose =
+                last && accept_tolerance > self.cfg.tolerance && ev.norm < accept_tolerance;
             if stagnated && !converged && !accept_loose {
                 return Ok(Attempt::Cut(
                     self.cfg.cutback_factor,
