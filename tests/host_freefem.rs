@@ -10,7 +10,7 @@
     clippy::neg_cmp_op_on_partial_ord
 )]
 
-include!("support/host_harness.rs");
+use biaxial::testing::*;
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -208,6 +208,7 @@ fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize, tpc:
         serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["points_per_triangle"], npt, "{summary}");
     assert_eq!(summary["triangles_per_cell"], tpc, "{summary}");
+    check_footprint_ratio(&summary, element);
     let pts = read_csv(&ff.join("final_state.csv"));
     assert_eq!(
         pts.len(),
@@ -254,6 +255,106 @@ fn check_elastic(ff: &Path, rs: &run::RunResult, element: &str, npt: usize, tpc:
     }
     assert_eq!(summary["status"], "completed");
     assert_eq!(summary["increments"], 5);
+}
+
+/// The footprint ratios of examples/freefem/footprint.py (closed form) on a grid: `--rho`
+/// (the FreeFEM elements, JSON) or `q1_reference` (the Q1 footprints).
+fn footprint_py(code: &str) -> serde_json::Value {
+    let o = Command::new("python3")
+        .arg("-c")
+        .arg(format!(
+            "import sys, json; sys.path.insert(0, sys.argv[1]); import footprint; print(json.dumps({code}))"
+        ))
+        .arg(repo().join("examples/freefem"))
+        .output()
+        .expect("python3");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+/// The common acceptance rule (docs/hosts.md) on the 6 x 10 grid of the `elastic` and `fast`
+/// presets: the ρ that biaxial.edp computed from FreeFEM's own assembly (in `summary`) equals
+/// footprint.py's closed form of the same definition, and the one-point-jump footprints that
+/// footprint.py measured for docs/host-freefem.md within 1 %; the rounded ρ scales
+/// accept_tolerance.
+fn check_footprint_ratio(summary: &serde_json::Value, element: &str) {
+    let closed = footprint_py("footprint.rho_table(6, 10, 0.1, 0.2, False)");
+    let raw = summary["footprint_ratio_unrounded"].as_f64().unwrap();
+    let want = closed[element].as_f64().unwrap();
+    assert!(
+        (raw - want).abs() <= 1e-9 * want,
+        "{element}: rho {raw} (FreeFEM) vs {want} (footprint.py)"
+    );
+    // footprint.py's table (a 40 kPa jump, largest ratio of the three stress components)
+    let measured = match element {
+        "p1" => 2.45,
+        "p1x" => 2.12,
+        "p2" => 2.81,
+        _ => panic!("{element}"),
+    };
+    assert!(
+        (raw / measured - 1.0).abs() <= 0.01,
+        "{element}: rho {raw} vs the measured footprint ratio {measured}"
+    );
+    let rho = summary["footprint_ratio"].as_f64().unwrap();
+    assert_eq!(
+        rho,
+        (100.0 * want).round() / 100.0,
+        "{element}: rounded rho"
+    );
+    let acc = summary["accept_tolerance"].as_f64().unwrap();
+    assert_eq!(
+        summary["accept_tolerance_effective"].as_f64().unwrap(),
+        acc * rho
+    );
+    eprintln!("{element}: footprint ratio rho = {rho} ({raw:.6}; footprint.py {want:.6})");
+}
+
+/// The Rust host's side of the rule, by the same routine (examples/biaxial/src/solver.rs): ρ = 1
+/// exactly for Q1 and B-bar on the presets' meshes, so its runs are unchanged by the rule; its
+/// Q1 footprints equal footprint.py's closed form (the Q1 reference FreeFEM is scaled against).
+/// No FreeFEM needed.
+#[test]
+fn acceptance_rule_footprint_ratio_is_one_for_q1_and_matches_footprint_py() {
+    for name in ["fast", "quick", "drucker-prager", "fine-imperfect"] {
+        let mut sc = scene::Scene::from_toml(&preset(name)).unwrap();
+        let fem = solver::Fem::new(&sc).unwrap();
+        assert_eq!(solver::footprint_ratio(&fem, &sc).unwrap(), 1.0, "{name}");
+        let m = &sc.mesh;
+        let rough = sc.boundary.platens == scene::Platens::Rough;
+        let py = footprint_py(&format!(
+            "footprint.q1_reference({}, {}, {:?}, {:?}, {})",
+            m.nx,
+            m.ny,
+            m.width,
+            m.height,
+            if rough { "True" } else { "False" }
+        ));
+        let rust = solver::footprint(&fem);
+        for k in 0..3 {
+            let p = py[k].as_f64().unwrap();
+            assert!(
+                (rust[k] - p).abs() <= 1e-12 * p,
+                "{name} component {k}: Rust {} vs footprint.py {p}",
+                rust[k]
+            );
+        }
+        // B-bar: lower normal footprints, the same shear one, hence ρ = 1 too
+        sc.mesh.element = q1::Formulation::Bbar;
+        let fem_bbar = solver::Fem::new(&sc).unwrap();
+        let bbar = solver::footprint(&fem_bbar);
+        assert!(
+            bbar[0] < rust[0] && bbar[1] < rust[1],
+            "{name}: {bbar:?} vs {rust:?}"
+        );
+        assert_eq!(bbar[2], rust[2], "{name}: the shear row is Q1's");
+        assert_eq!(
+            solver::footprint_ratio(&fem_bbar, &sc).unwrap(),
+            1.0,
+            "{name} bbar"
+        );
+        eprintln!("{name}: Q1 footprints {rust:?} (footprint.py {py}), B-bar {bbar:?}: rho = 1");
+    }
 }
 
 #[test]
@@ -362,7 +463,7 @@ fn check_quick(ff: &Path, rs: &run::RunResult, element: &str) {
         let ea = num(a, "axial_strain");
         // the Rust host's row at the same axial strain: every row while the sample is
         // homogeneous (no cut-back in either host); once it has localized a cut-back in one host
-        // (`p1x` cuts back once at 0.9 %) shifts the later load steps, and the rows at the common
+        // (none on `quick` today under accept_tolerance x rho) would shift the later load steps, and the rows at the common
         // strains are compared
         let Some(b) = rs
             .rows
@@ -446,6 +547,9 @@ fn stagnation_diagnostics_locate_the_residual_and_the_jumping_points() {
         "one row per unconverged increment"
     );
     let n_points = 2 * 2 * 4; // quick: 2 x 4 cells, P1: one point per triangle
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
+    let accept = summary["accept_tolerance_effective"].as_f64().unwrap();
     for (row, inc) in stag.iter().zip(&unconverged) {
         assert_eq!(row["outcome"], "accepted");
         // the row is written before the increment is committed: its axial strain is the start's
@@ -454,7 +558,7 @@ fn stagnation_diagnostics_locate_the_residual_and_the_jumping_points() {
         assert_eq!(num(row, "iterations"), num(inc, "iterations"));
         let (r, r_curve) = (num(row, "residual"), num(inc, "residual"));
         assert!((r - r_curve).abs() <= 1e-5 * r_curve, "{r} vs {r_curve}");
-        assert!(r < 1e-2, "accepted below accept_tolerance");
+        assert!(r < accept, "accepted below accept_tolerance x rho");
         for share in ["residual_top10pct_dof_share", "dsigma_top10pct_point_share"] {
             let v = num(row, share);
             assert!(v > 0.0 && v <= 1.0 + 1e-12, "{share} = {v}");
@@ -474,9 +578,38 @@ fn stagnation_diagnostics_locate_the_residual_and_the_jumping_points() {
         assert!((num(row, "point1") as usize) < n_points);
         assert!(num(row, "point1_eq_over_mean") > 0.0);
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(ff.join("summary.json")).unwrap()).unwrap();
     assert_eq!(summary["accepted_unconverged"], unconverged.len());
+
+    // The common acceptance rule at work: with accept_tolerance set below the largest residual
+    // accepted above (so that a Q1 host would cut that increment back) but above it once scaled
+    // by P1's ρ = 2.45, FreeFEM accepts every increment again: the same run, row for row.
+    let rho = summary["footprint_ratio"].as_f64().unwrap();
+    let r_max = stag.iter().map(|r| num(r, "residual")).fold(0.0, f64::max);
+    let lowered = 0.6 * r_max;
+    assert!(lowered * rho > r_max && lowered > 1e-12, "rho = {rho}");
+    let text2 = set(&text, "accept_tolerance", &format!("{lowered:e}"));
+    let scene2 = scene_file(&dir, "quick-stagnating-lowered.toml", &text2);
+    let ff2 = dir.join("freefem-lowered");
+    run_freefem(&scene2, &ff2);
+    let curve2 = read_csv(&ff2.join("curve.csv"));
+    assert_eq!(
+        curve2.len(),
+        curve.len(),
+        "no cut-back under accept_tolerance x rho"
+    );
+    for (a, b) in curve.iter().zip(&curve2) {
+        for k in [
+            "axial_strain",
+            "platen_force_N_per_m",
+            "residual",
+            "dem_steps",
+        ] {
+            assert_eq!(num(a, k), num(b, k), "{k}");
+        }
+    }
+    let stag2 = read_csv(&ff2.join("stagnation.csv"));
+    assert!(stag2.iter().all(|r| r["outcome"] == "accepted"));
+    eprintln!("accept_tolerance {lowered:.3e} < largest accepted residual {r_max:.3e} < {:.3e} (x rho {rho}): accepted, same run", lowered * rho);
     done(&["ff-stag"]);
 }
 
