@@ -361,6 +361,42 @@ def main(argv=None):
     def gp_average(vals):
         return gsum(np.dot(wgp, vals)) / area
 
+    # --- the acceptance rule common to all hosts (docs/hosts.md) --------------------------------
+    # solver.accept_tolerance is stated for Q1 with 2x2 Gauss points on the preset's mesh; a host
+    # scales it by its footprint ratio rho: for each unit Voigt stress e_k at one point alone,
+    # the free-dof norm of the nodal force it leaves (here from DOLFINx's own assembly of F_int),
+    # over |F(-I)| (all dofs) of the homogeneous state sigma = -1 Pa, the largest over the points;
+    # rho = max_k (that) / (the same for Q1, closed form: examples/freefem/footprint.py), rounded
+    # to 0.01. This host is Q1 with the 2x2 Gauss rule (checked above): rho = 1.
+    def footprint():
+        sig.x.array[:] = 0.0
+        sig.x.array.reshape(-1, 3)[qidx] = [-1.0, -1.0, 0.0]
+        sig.x.scatter_forward()
+        f0 = assemble_owned(F_int)
+        ref0 = math.sqrt(gsum(np.dot(f0, f0)))
+        local = {int(g_): l_ for l_, g_ in enumerate(gid)}
+        phi = [0.0, 0.0, 0.0]
+        for k in range(3):
+            for g_ in range(4 * nx * ny):
+                sig.x.array[:] = 0.0
+                if g_ in local:
+                    sig.x.array.reshape(-1, 3)[qidx[local[g_]], k] = 1.0
+                sig.x.scatter_forward()
+                fg = np.where(fixed, 0.0, assemble_owned(F_int))
+                phi[k] = max(phi[k], math.sqrt(gsum(np.dot(fg, fg))) / ref0)
+        return phi
+
+    sys.path.insert(0, str(REPO / "examples" / "freefem"))
+    from footprint import q1_reference
+    fp_q1 = q1_reference(nx, ny, W, H, B["platens"] == "rough")
+    fp_host = footprint()
+    rho_raw = max(fp_host[k] / fp_q1[k] for k in range(3))
+    rho = math.floor(100 * rho_raw + 0.5) / 100
+    accept_tol = S["accept_tolerance"] * rho
+    if rank == 0 and not args.quiet:
+        print(f"acceptance rule: footprint ratio rho = {rho} (unrounded {rho_raw:.15g}): "
+              f"accept_tolerance {S['accept_tolerance']} -> {accept_tol}", file=sys.stderr)
+
     # --- the plugin: this rank's points ---------------------------------------------------------
     timers = {"material_s": 0.0, "assembly_s": 0.0, "solve_s": 0.0}
     model = gm.Model(mat_scene)
@@ -574,8 +610,7 @@ def main(argv=None):
             stagnated = wst > 0 and len(residuals) > wst and (
                 min(residuals[-wst:]) > 0.8 * min(residuals[:-wst]))
             last = it == S["max_iterations"] or stagnated
-            loose = last and S["accept_tolerance"] > S["tolerance"] and \
-                ev["norm"] < S["accept_tolerance"]
+            loose = last and accept_tol > S["tolerance"] and ev["norm"] < accept_tol
             if stagnated and not converged and not loose:
                 raise Cut(cutf, f"stagnated at |r|/|f| = {ev['norm']:.3e} after {it} iterations")
             if converged or loose:
@@ -868,6 +903,8 @@ def main(argv=None):
         "newton_iterations": st["newton_iterations"],
         "newton_iterations_per_increment": st["newton_iterations"] / max(st["increments"], 1),
         "cutbacks": st["cutbacks"], "accepted_unconverged": st["accepted_unconverged"],
+        "accept_tolerance": S["accept_tolerance"], "footprint_ratio": rho,
+        "footprint_ratio_unrounded": rho_raw, "accept_tolerance_effective": accept_tol,
         "rve_updates": int(st["rve_updates"]), "dem_steps": st["dem_steps"],
         "dem_steps_per_rve_update": st["dem_steps"] / max(st["rve_updates"], 1),
         "wall_s": wall, "material_s": mat_all, "fem_and_output_s": wall - mat_all,
