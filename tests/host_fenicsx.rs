@@ -150,15 +150,21 @@ fn run_fenicsx_with(
     }
 }
 
-/// Runs shared by several tests (DOLFINx start-up is seconds): made once per process.
+/// Runs shared by several tests (DOLFINx start-up is seconds): made once per process. The lock
+/// is held while the run is made: two tests asking at once must not both run it, since each
+/// run starts by removing the other's output folder (same tag).
 fn shared(key: &str, make: impl FnOnce() -> FxRun) -> &'static FxRun {
     static RUNS: OnceLock<Mutex<HashMap<String, &'static FxRun>>> = OnceLock::new();
-    let m = RUNS.get_or_init(Default::default);
-    if let Some(r) = m.lock().unwrap().get(key) {
+    let mut m = RUNS
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some(r) = m.get(key) {
         return r;
     }
     let r: &'static FxRun = Box::leak(Box::new(make()));
-    m.lock().unwrap().entry(key.to_string()).or_insert(r)
+    m.insert(key.to_string(), r);
+    r
 }
 
 fn quick_serial(v: &std::path::Path) -> &'static FxRun {
