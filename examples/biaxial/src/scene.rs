@@ -113,7 +113,9 @@ pub struct SolverScene {
     pub tolerance: f64,
     /// If > tolerance: after `max_iterations` (or on stagnation) an increment whose relative residual is below this is
     /// accepted (counted as `accepted_unconverged`) instead of cut back — a safeguard against the
-    /// noise floor of the DEM response. 0 disables it.
+    /// noise floor of the DEM response. 0 disables it. Stated for Q1 with 2×2 Gauss points on
+    /// the preset's mesh; other discretizations scale it by their footprint ratio ρ
+    /// (docs/hosts.md; ρ = 1 for this host's Q1 and B-bar elements).
     #[serde(default)]
     pub accept_tolerance: f64,
     /// Stop iterating when the best residual of the last `stagnation` iterations is not below
