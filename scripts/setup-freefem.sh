@@ -37,4 +37,11 @@ echo "$stamp" > "$dest/stamp"
 # smoke test: the plugin loads and reports the library's ABI version
 export FF_LOADPATH="$dest;/usr/lib/freefem++;/usr/lib/x86_64-linux-gnu/freefem++"
 printf 'load "grainmat"\nif (gmAbiVersion() != gmHeaderAbiVersion()) exit(1);\ncout << "grainmat plugin ok, ABI " << gmAbiVersion() << endl;\n' > "$dest/smoke.edp"
-( cd "$dest" && FreeFem++ -nw -ns -v 0 smoke.edp ) | tail -1
+smoke="$(cd "$dest" && FreeFem++ -nw -ns -v 0 smoke.edp 2>&1)" || true
+echo "$smoke" | tail -1
+if ! grep -q "grainmat plugin ok" <<<"$smoke"; then
+  # e.g. a libgrainmat.so older than the header the plugin was built against
+  rm -f "$dest/stamp"
+  echo "setup-freefem: the plugin does not load with $lib/libgrainmat.so (smoke test above)" >&2
+  exit 1
+fi

@@ -704,5 +704,29 @@ fn bad_input_is_a_freefem_error_with_grainmat_message() {
     assert!(status.code().is_some(), "killed by a signal: {out}");
     assert!(out.contains("non-finite"), "{out}");
     assert!(!out.contains("NOT REACHED"));
+
+    // A scene that runs but may surprise: its warnings reach the script (gmWarnings), "" else.
+    let script = dir.join("warnings.edp");
+    std::fs::write(
+        &script,
+        "load \"grainmat\"\n\
+         int soft = gmModel(\"threads = 1\\n[law]\\nkind = \\\"dem_rve\\\"\\n[law.rve.particles]\\ncount = 40\\n[law.rve.contact]\\nec = 2.5e7\\n\");\n\
+         int plain = gmModel(\"[law]\\nkind = \\\"linear_elastic\\\"\\nyoung = 1e8\\npoisson = 0.3\\n\");\n\
+         cout << \"SOFT \" << gmWarnings(soft) << endl;\n\
+         cout << \"PLAIN [\" << gmWarnings(plain) << \"]\" << endl;\n",
+    )
+    .unwrap();
+    let (status, out) = run_edp(&script, &dir);
+    assert!(status.success(), "{out}");
+    let soft = line_of(&out, "SOFT ");
+    assert!(soft.contains("mean overlap"), "{out}");
+    assert!(out.contains("PLAIN []"), "{out}");
     done(&["ff-bad"]);
+}
+
+fn line_of(out: &str, prefix: &str) -> String {
+    out.lines()
+        .find(|l| l.starts_with(prefix))
+        .unwrap_or_else(|| panic!("no line '{prefix}' in:\n{out}"))
+        .to_string()
 }

@@ -242,6 +242,17 @@ string *ff_state_names(Stack s, const long &h) {
   return Add2StackOfPtr2Free(s, new string(all));
 }
 
+// The scene's warnings (gm_model_warnings), one per line; "" when there are none.
+string *ff_warnings(Stack s, const long &h) {
+  const gm_model *m = model_of(h);
+  size_t need = 0;
+  check("gm_model_warnings", gm_model_warnings(m, nullptr, 0, &need));
+  vector<char> buf(need + 1, '\0');
+  size_t w = 0;
+  check("gm_model_warnings", gm_model_warnings(m, buf.data(), buf.size(), &w));
+  return Add2StackOfPtr2Free(s, new string(buf.data()));
+}
+
 // Index of a state variable by name, -1 if the law has none of that name.
 long ff_state_index(const long &h, string *const &name) {
   vector<string> names = names_of(model_of(h));
@@ -545,6 +556,7 @@ static void init() {
   Global.Add("gmLaw", "(", new OneOperator1s_<string *, long>(ff_law));
   Global.Add("gmStateCount", "(", new OneOperator1_<long, long>(ff_state_count));
   Global.Add("gmStateNames", "(", new OneOperator1s_<string *, long>(ff_state_names));
+  Global.Add("gmWarnings", "(", new OneOperator1s_<string *, long>(ff_warnings));
   Global.Add("gmStateIndex", "(", new OneOperator2_<long, long, string *>(ff_state_index));
   Global.Add("gmPoints", "(", new OneOperator2_<long, long, KN<long> *>(ff_points));
   Global.Add("gmPointsFree", "(", new OneOperator1_<long, long>(ff_points_free));
