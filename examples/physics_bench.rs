@@ -9,9 +9,10 @@
 //! Part 2 (through the C ABI, `--baseline LIB`): the same `dem_rve` scene with no physics run
 //! on this build's `libgrainmat.so` (`--current LIB`, default `target/release/libgrainmat.so`)
 //! and on a baseline library built from the engine before the optional physics, both loaded
-//! with `dlopen` into this one process and run in alternation (which one goes first alternates
-//! from round to round) on the same increments. Prints
-//! each one's DEM steps/s, their ratio, and checks the two give bitwise the same states.
+//! with `dlopen` into this one process and run in alternation on the same increments (each
+//! increment on both, which one goes first alternating from increment to increment). Prints
+//! each one's DEM steps/s, the median over rounds of their ratio, the median and quartiles of
+//! the per-increment time ratios, and checks the two give bitwise the same states.
 //!
 //! Run (build the baseline once from the commit before the physics, e.g. with `git archive`
 //! into /tmp/gm-base and `cargo build --release --lib` there):
@@ -150,32 +151,29 @@ impl Lib {
         p
     }
 
-    /// Apply `incs` (update + commit each); returns (seconds, DEM steps, final state).
-    fn run(&self, p: *mut c_void, incs: &[[f64; 3]]) -> (f64, f64, Vec<f64>) {
+    /// DEM steps taken so far and the state vector.
+    fn state(&self, p: *mut c_void) -> (f64, Vec<f64>) {
         let mut st = vec![0.0; 64];
         let mut n = 0usize;
-        let (mut s, mut d, mut r) = ([0.0; 3], [0.0; 9], 0.0);
-        // SAFETY: `p` is a live point; the buffers have the sizes the header asks for.
-        let steps0 = unsafe {
-            (self.state)(p, st.as_mut_ptr(), st.len(), &mut n);
-            st[12]
-        };
-        let t = Instant::now();
-        for inc in incs {
-            // SAFETY: as above.
-            unsafe {
-                assert_eq!(
-                    (self.update)(p, inc.as_ptr(), s.as_mut_ptr(), d.as_mut_ptr(), &mut r),
-                    0
-                );
-                assert_eq!((self.commit)(p), 0);
-            }
-        }
-        let secs = t.elapsed().as_secs_f64();
-        // SAFETY: as above.
+        // SAFETY: `p` is a live point; the buffer has the length passed.
         unsafe { (self.state)(p, st.as_mut_ptr(), st.len(), &mut n) };
         st.truncate(n);
-        (secs, st[12] - steps0, st)
+        (st[12], st)
+    }
+
+    /// Apply one increment (update + commit); returns its wall time (s).
+    fn increment(&self, p: *mut c_void, inc: &[f64; 3]) -> f64 {
+        let (mut s, mut d, mut r) = ([0.0; 3], [0.0; 9], 0.0);
+        let t = Instant::now();
+        // SAFETY: `p` is a live point; the buffers have the sizes the header asks for.
+        unsafe {
+            assert_eq!(
+                (self.update)(p, inc.as_ptr(), s.as_mut_ptr(), d.as_mut_ptr(), &mut r),
+                0
+            );
+            assert_eq!((self.commit)(p), 0);
+        }
+        t.elapsed().as_secs_f64()
     }
 }
 
@@ -244,16 +242,29 @@ fn main() {
     let incs: Vec<[f64; 3]> = (0..60)
         .map(|k| [3e-5, -1e-4, 1e-5 * (k % 3) as f64])
         .collect();
+    // Each increment is run on both libraries one after the other (which one goes first
+    // alternates from increment to increment), so both see the same load; per round, the ratio
+    // of the summed times, and over all increments the median of the per-increment ratios (the
+    // more robust figure on a loaded machine: a burst of load hits one increment pair).
     let (mut ro, mut rn) = (Vec::new(), Vec::new());
-    for round in 0..rounds {
-        // Alternate which library goes first, so that an order effect cancels.
-        let ((so, no, sto), (sn, nn, stn)) = if round % 2 == 0 {
-            let o = old.run(po, &incs);
-            (o, new.run(pn, &incs))
-        } else {
-            let n = new.run(pn, &incs);
-            (old.run(po, &incs), n)
-        };
+    let mut per_inc = Vec::new();
+    for _ in 0..rounds {
+        let ((no0, _), (nn0, _)) = (old.state(po), new.state(pn));
+        let (mut so, mut sn) = (0.0, 0.0);
+        for (k, inc) in incs.iter().enumerate() {
+            let (to, tn) = if k % 2 == 0 {
+                let o = old.increment(po, inc);
+                (o, new.increment(pn, inc))
+            } else {
+                let n = new.increment(pn, inc);
+                (old.increment(po, inc), n)
+            };
+            so += to;
+            sn += tn;
+            per_inc.push(to / tn);
+        }
+        let ((no, sto), (nn, stn)) = (old.state(po), new.state(pn));
+        let (no, nn) = (no - no0, nn - nn0);
         assert_eq!(no, nn, "different DEM step counts");
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(
@@ -269,10 +280,16 @@ fn main() {
         .iter()
         .fold((f64::MAX, 0.0f64), |(l, h), r| (l.min(*r), h.max(*r)));
     let (mo, mn) = (median(ro), median(rn));
+    per_inc.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let q = |f: f64| per_inc[((per_inc.len() - 1) as f64 * f).round() as usize];
     println!(
         "C ABI, no physics, {count} discs, {} increments of 1e-4 per round: today's engine {mo:.0} steps/s, \
-         this one {mn:.0} steps/s; this / today per round: median {:.3} (range {lo:.3}–{hi:.3}); states bitwise equal",
+         this one {mn:.0} steps/s; this / today per round: median {:.3} (range {lo:.3}–{hi:.3}); \
+         per increment: median {:.3} (quartiles {:.3}–{:.3}); states bitwise equal",
         incs.len(),
-        median(ratios.clone())
+        median(ratios.clone()),
+        q(0.5),
+        q(0.25),
+        q(0.75)
     );
 }

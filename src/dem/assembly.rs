@@ -750,7 +750,17 @@ impl Assembly {
     /// [`Self::set_work_list`] with the margin `margin` (m; [`Self::needs_refresh`] assumes
     /// `ACTIVE_MARGIN · skin`, a larger one is always safe).
     fn set_work_list_with(&mut self, hist: &[f64], ph: &[PhysLane], margin: f64) {
-        let with_ph = !ph.is_empty();
+        if ph.is_empty() {
+            self.fill_work_list::<false>(hist, ph, margin);
+        } else {
+            self.fill_work_list::<true>(hist, ph, margin);
+        }
+    }
+
+    /// [`Self::set_work_list_with`] for physics off (`WITH_PH = false`, `ph` empty: the refill
+    /// compiles without a physics test per pair) or on (`ph` as long as `hist`).
+    fn fill_work_list<const WITH_PH: bool>(&mut self, hist: &[f64], ph: &[PhysLane], margin: f64) {
+        let with_ph = WITH_PH;
         debug_assert!(!with_ph || ph.len() == hist.len());
         let p = &self.particles;
         // First pass: which pairs (so that the arrays get exactly their length).
@@ -1328,32 +1338,34 @@ impl Assembly {
     /// Visit every touching pair in list order.
     pub fn for_each_contact(&self, mut visit: impl FnMut(&ContactView)) {
         let mu = self.contact.mu();
-        if self.act.ph.is_empty() {
-            // Physics off: the plain law's loop, nothing more per contact.
-            for (k, q) in self.pairs.iter().enumerate() {
+        let with_ph = !self.act.ph.is_empty();
+        for (k, q) in self.pairs.iter().enumerate() {
+            // One call of `visit` in the loop: a closure used once is inlined into it (with
+            // a second call, in a loop of its own for the physics, the callers' closures were
+            // called per contact, a few per cent of an update; docs/physics.md).
+            let (g, f, ph) = if with_ph {
+                match self.physics_contact(k) {
+                    Some(c) => c,
+                    None => continue,
+                }
+            } else {
+                // Physics off: the plain law, nothing more per contact.
                 let (g, f) = self.plain_geometry_force(k);
                 if f.fn_ <= 0.0 {
                     continue;
                 }
-                visit(&contact_view(q, g, &f, mu, &PhysLane::default()));
-            }
-            return;
+                (g, f, PhysLane::default())
+            };
+            visit(&contact_view(q, g, &f, mu, &ph));
         }
-        self.for_each_contact_physics(&mut visit);
     }
 
-    /// [`Self::for_each_contact`] with the optional physics on (kept out of line, so that the
-    /// plain loop compiles as before).
+    /// Geometry, forces and physics state of pair `k` if it is a contact (physics on; out of
+    /// line, so that the plain loop compiles as before).
     #[inline(never)]
-    fn for_each_contact_physics(&self, visit: &mut dyn FnMut(&ContactView)) {
-        let mu = self.contact.mu();
-        for (k, q) in self.pairs.iter().enumerate() {
-            let (g, f) = self.pair_geometry_force(k);
-            if !self.is_contact(k, &f) {
-                continue;
-            }
-            visit(&contact_view(q, g, &f, mu, &self.ph_of(k)));
-        }
+    fn physics_contact(&self, k: usize) -> Option<([f64; 4], PairForce, PhysLane)> {
+        let (g, f) = self.pair_geometry_force(k);
+        self.is_contact(k, &f).then(|| (g, f, self.ph_of(k)))
     }
 
     /// Love stress (Eq. 6), full (possibly non-symmetric) tensor `[xx, xy, yx, yy]`, Pa,
