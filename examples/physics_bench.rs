@@ -14,6 +14,9 @@
 //! each one's DEM steps/s, the median over rounds of their ratio, the median and quartiles of
 //! the per-increment time ratios, and checks the two give bitwise the same states.
 //!
+//! `--only LIB` runs one round of part 2 on one library and nothing else, for an instruction
+//! count with callgrind (see [`only`]).
+//!
 //! Run (build the baseline once from the commit before the physics, e.g. with `git archive`
 //! into /tmp/gm-base and `cargo build --release --lib` there):
 //! `cargo build --release --lib && cargo run --release --example physics_bench -- \
@@ -177,8 +180,48 @@ impl Lib {
     }
 }
 
+/// The `dem_rve` scene of part 2 (no physics, one thread).
+fn abi_scene(count: usize) -> String {
+    format!("threads = 1\n[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {count}\n")
+}
+
+/// Increments of a biaxial-like path, 1e-4 each (10 DEM steps plus relaxation); the path goes
+/// on from round to round, the same for both libraries.
+fn abi_increments() -> Vec<[f64; 3]> {
+    (0..60)
+        .map(|k| [3e-5, -1e-4, 1e-5 * (k % 3) as f64])
+        .collect()
+}
+
+/// `--only LIB`: one round of part 2's increments on one library, nothing else (for an
+/// instruction count: `valgrind --tool=callgrind --collect-atstart=no
+/// --toggle-collect=gm_update --toggle-collect=gm_commit` counts only the increments; divide
+/// by the DEM steps printed).
+fn only(lib: &str, count: usize) {
+    let l = Lib::open(lib);
+    let p = l.point(&abi_scene(count));
+    let (n0, _) = l.state(p);
+    let incs = abi_increments();
+    for inc in &incs {
+        l.increment(p, inc);
+    }
+    let (n1, st) = l.state(p);
+    let hash = st.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, x| {
+        (h ^ x.to_bits()).wrapping_mul(0x100_0000_01b3)
+    });
+    println!(
+        "{lib}: {count} discs, {} increments, {} DEM steps; state hash {hash:016x}",
+        incs.len(),
+        n1 - n0
+    );
+}
+
 fn main() {
     let count: usize = arg("--count").map_or(1000, |v| v.parse().unwrap());
+    if let Some(lib) = arg("--only") {
+        only(&lib, count);
+        return;
+    }
     let steps: usize = arg("--steps").map_or(2000, |v| v.parse().unwrap());
     let rounds: usize = arg("--rounds").map_or(5, |v| v.parse().unwrap());
     println!(
@@ -234,14 +277,9 @@ fn main() {
     };
     let current = arg("--current").unwrap_or_else(|| "target/release/libgrainmat.so".into());
     let (old, new) = (Lib::open(&baseline), Lib::open(&current));
-    let scene =
-        format!("threads = 1\n[law]\nkind = \"dem_rve\"\n[law.rve.particles]\ncount = {count}\n");
+    let scene = abi_scene(count);
     let (po, pn) = (old.point(&scene), new.point(&scene));
-    // Increments of a biaxial-like path, 1e-4 each (10 DEM steps plus relaxation); the path
-    // goes on from round to round, the same for both.
-    let incs: Vec<[f64; 3]> = (0..60)
-        .map(|k| [3e-5, -1e-4, 1e-5 * (k % 3) as f64])
-        .collect();
+    let incs = abi_increments();
     // Each increment is run on both libraries one after the other (which one goes first
     // alternates from increment to increment), so both see the same load; per round, the ratio
     // of the summed times, and over all increments the median of the per-increment ratios (the
