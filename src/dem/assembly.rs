@@ -1717,6 +1717,80 @@ mod tests {
         }
     }
 
+    /// The saved states of `src/dem/assembly/fixtures` (40 discs, compressed 50 steps; the second with all
+    /// three optional physics parts on for 50 more steps), as written by the engine when they
+    /// were made: `GM_BLESS=1` writes them again from this engine.
+    fn fixture_states() -> Vec<(&'static str, Assembly)> {
+        let mut scene = crate::rve::RveScene::default();
+        scene.particles.count = 40;
+        let (mut a, _) = crate::rve::generate(&scene, &mut |_, _| {}).unwrap();
+        compress(&mut a, 50, None);
+        let mut b = a.clone();
+        b.set_physics(PhysicsParams {
+            rolling: Some(super::super::params::RollingParams {
+                beta: 1.0,
+                eta: 0.3,
+            }),
+            viscous: Some(super::super::params::ViscousParams {
+                normal: 0.1,
+                shear: 0.1,
+            }),
+            cohesion: Some(super::super::params::CohesionParams {
+                normal_strength: 2e5,
+                shear_strength: 2e5,
+            }),
+        })
+        .unwrap();
+        compress(&mut b, 50, None);
+        vec![("off", a), ("physics", b)]
+    }
+
+    /// A state saved by an earlier build loads and saves again byte for byte (postcard, the
+    /// format of `gm_point_save`, and JSON, the packing files): the saved form is a format.
+    #[test]
+    fn saved_states_load_and_save_again_byte_identically() {
+        let dir =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("src/dem/assembly/fixtures");
+        if std::env::var_os("GM_BLESS").is_some() {
+            std::fs::create_dir_all(&dir).unwrap();
+            for (name, a) in fixture_states() {
+                std::fs::write(
+                    dir.join(format!("{name}.postcard")),
+                    postcard::to_stdvec(&a).unwrap(),
+                )
+                .unwrap();
+                std::fs::write(
+                    dir.join(format!("{name}.json")),
+                    serde_json::to_vec(&a).unwrap(),
+                )
+                .unwrap();
+            }
+        }
+        for name in ["off", "physics"] {
+            let bytes = std::fs::read(dir.join(format!("{name}.postcard"))).unwrap();
+            let a: Assembly = postcard::from_bytes(&bytes).unwrap();
+            assert_eq!(name == "off", a.physics().is_off(), "{name}");
+            assert!(
+                postcard::to_stdvec(&a).unwrap() == bytes,
+                "{name}.postcard saved differently"
+            );
+            let json = std::fs::read(dir.join(format!("{name}.json"))).unwrap();
+            let b: Assembly = serde_json::from_slice(&json).unwrap();
+            assert!(
+                serde_json::to_vec(&b).unwrap() == json,
+                "{name}.json saved differently"
+            );
+            // Both forms hold the same state, and it steps on.
+            assert!(
+                postcard::to_stdvec(&b).unwrap() == bytes,
+                "{name}: JSON and postcard differ"
+            );
+            let mut c = a.clone();
+            let h = c.cell.h;
+            c.step(&h).unwrap();
+        }
+    }
+
     #[test]
     fn loaded_state_that_fails_its_check_is_refused() {
         let a = small_rve();
