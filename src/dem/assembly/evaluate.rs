@@ -15,7 +15,7 @@ impl Assembly {
     pub fn evaluate_forces(&mut self, dt_hist: f64) -> [f64; 4] {
         // The discs may have been moved from outside the step: refill the working list.
         self.refresh_work_list();
-        pack_hot(&self.particles, &mut self.hot, &mut self.wr);
+        pack_hot(&self.particles, &mut self.scratch.hot, &mut self.scratch.wr);
         self.evaluate::<true>(dt_hist)
     }
 
@@ -26,8 +26,8 @@ impl Assembly {
             return self.evaluate_physics::<WITH_STRESS>(dt_hist);
         }
         let k = Kinematics {
-            hot: &self.hot,
-            wr: &self.wr,
+            hot: &self.scratch.hot,
+            wr: &self.scratch.wr,
             cell: &self.cell,
             lvel: &self.lvel,
             dt: dt_hist,
@@ -36,19 +36,22 @@ impl Assembly {
         };
         let parallel = self.threads > 1 && self.pairs.len() >= self.parallel_min_pairs;
         let n = self.particles.len();
-        if self.disc_sums.len() == padded_len(n) {
-            zero_sums(&mut self.disc_sums);
+        if self.scratch.disc_sums.len() == padded_len(n) {
+            zero_sums(&mut self.scratch.disc_sums);
         } else {
-            self.disc_sums.clear();
-            self.disc_sums.resize(padded_len(n), DiscSum::default());
+            self.scratch.disc_sums.clear();
+            self.scratch
+                .disc_sums
+                .resize(padded_len(n), DiscSum::default());
         }
         // Only the parallel path writes the pair forces (for its gather); it overwrites every
         // entry, so the array is only resized (not cleared every step).
         if parallel {
-            self.par_forces
+            self.scratch
+                .par_forces
                 .resize(self.act.hist.len(), PairForce::default());
         } else {
-            self.par_forces.clear();
+            self.scratch.par_forces.clear();
         }
         let mut acc = [0.0; 4];
         let mut add = |c: [f64; 4]| {
@@ -58,13 +61,14 @@ impl Assembly {
         };
         if parallel {
             // Pair forces in parallel, then each disc gathers its pairs in pair order.
-            let work = split_chunks(&mut self.act, &mut self.par_forces);
+            let work = split_chunks(&mut self.act, &mut self.scratch.par_forces);
             let chunks: Vec<[f64; 4]> = work
                 .into_par_iter()
                 .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
                 .collect();
-            let (forces, adj_start, adj) = (&self.par_forces, &self.act.adj_start, &self.act.adj);
-            self.disc_sums[..n]
+            let (forces, adj_start, adj) =
+                (&self.scratch.par_forces, &self.act.adj_start, &self.act.adj);
+            self.scratch.disc_sums[..n]
                 .par_chunks_mut(DISC_CHUNK)
                 .enumerate()
                 .for_each(|(c, sums)| gather(sums, c * DISC_CHUNK, forces, adj_start, adj));
@@ -72,7 +76,7 @@ impl Assembly {
         } else {
             // One pass: pair forces and their scatter into the disc sums, chunk by chunk (no
             // per-step allocation; the stress adds up the chunks in the same order).
-            let (w, disc) = (&mut self.act, &mut self.disc_sums);
+            let (w, disc) = (&mut self.act, &mut self.scratch.disc_sums);
             let mut start = 0;
             for &end in &w.chunk_ends {
                 let q = PairChunk {
@@ -91,8 +95,8 @@ impl Assembly {
     #[inline(never)]
     pub(super) fn evaluate_physics<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
         let k = Kinematics {
-            hot: &self.hot,
-            wr: &self.wr,
+            hot: &self.scratch.hot,
+            wr: &self.scratch.wr,
             cell: &self.cell,
             lvel: &self.lvel,
             dt: dt_hist,
@@ -107,9 +111,11 @@ impl Assembly {
             dt_hist,
         );
         let n = self.particles.len();
-        self.disc_sums.clear();
-        self.disc_sums.resize(padded_len(n), DiscSum::default());
-        self.par_forces.clear();
+        self.scratch.disc_sums.clear();
+        self.scratch
+            .disc_sums
+            .resize(padded_len(n), DiscSum::default());
+        self.scratch.par_forces.clear();
         let w = &mut self.act;
         physics::evaluate_physics::<WITH_STRESS>(
             physics::mode_of(&self.physics),
@@ -120,7 +126,7 @@ impl Assembly {
             &w.chunk_ends,
             &mut w.hist,
             &mut w.ph,
-            &mut self.disc_sums,
+            &mut self.scratch.disc_sums,
         )
     }
 }

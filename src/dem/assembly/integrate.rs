@@ -11,9 +11,9 @@ impl Assembly {
         let dt = self.dt;
         let alpha = self.contact.damping;
         let n = self.particles.len();
-        self.hot.resize(padded_len(n), HotDisc::default());
-        self.wr.resize(padded_len(n), 0.0);
-        let sums = &self.disc_sums;
+        self.scratch.hot.resize(padded_len(n), HotDisc::default());
+        self.scratch.wr.resize(padded_len(n), 0.0);
+        let sums = &self.scratch.disc_sums;
         let p = &mut self.particles;
         let k = StepCoeffs {
             m: [m[(0, 0)], m[(0, 1)], m[(1, 0)], m[(1, 1)]],
@@ -40,8 +40,8 @@ impl Assembly {
                 .zip(p.inv_m.par_chunks(DISC_CHUNK))
                 .zip(p.inv_i.par_chunks(DISC_CHUNK))
                 .zip(sums.par_chunks(DISC_CHUNK))
-                .zip(self.hot.par_chunks_mut(DISC_CHUNK))
-                .zip(self.wr.par_chunks_mut(DISC_CHUNK))
+                .zip(self.scratch.hot.par_chunks_mut(DISC_CHUNK))
+                .zip(self.scratch.wr.par_chunks_mut(DISC_CHUNK))
                 .map(
                     |((((((((((x, y), vx), vy), om), r), inv_m), inv_i), sums), hot), wr)| {
                         kernel(DiscChunk {
@@ -71,8 +71,8 @@ impl Assembly {
                 inv_m: &p.inv_m,
                 inv_i: &p.inv_i,
                 sums,
-                hot: &mut self.hot,
-                wr: &mut self.wr,
+                hot: &mut self.scratch.hot,
+                wr: &mut self.scratch.wr,
             })
         }
     }

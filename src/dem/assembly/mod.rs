@@ -80,18 +80,11 @@ pub struct Assembly {
     active_of: Vec<u32>,
     /// The working list: the pairs that may touch before its next refresh.
     act: WorkList,
-    /// Scratch of the parallel path: every working pair's forces for the per-disc gather.
-    par_forces: Vec<PairForce>,
     /// End index of each work chunk of the Verlet list; chunks hold about `PAIR_CHUNK` pairs
     /// and never split the pairs of one first disc `i`.
     chunk_ends: Vec<usize>,
-    /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
-    /// order, [`padded_len`] long. Not saved (a gather over the pair forces rebuilds it bitwise).
-    disc_sums: Vec<DiscSum>,
-    /// Scratch: packed copy of the disc kinematics for the contact loop.
-    hot: Vec<HotDisc>,
-    /// Scratch: `ω·r` of every disc (m/s), for the contact loop.
-    wr: Vec<f64>,
+    /// The step's buffers, derived from the state above (never saved; empty after loading).
+    scratch: Scratch,
     h_build_inv: Mat2,
     /// Largest centre distance a pair can have and still need the list: `2 r_max + skin` (m).
     reach: f64,
@@ -108,6 +101,22 @@ pub struct Assembly {
     /// Smallest Verlet list for which the step runs in parallel (results do not depend on it;
     /// not saved).
     pub parallel_min_pairs: usize,
+}
+
+/// The buffers of the step, kept between steps so that it allocates nothing: all derived from
+/// the assembly's state (positions, velocities, the working list's forces), never saved, empty
+/// after loading (the first step rebuilds them).
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    /// The parallel path's forces of every working pair, for the per-disc gather.
+    par_forces: Vec<PairForce>,
+    /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
+    /// order, [`padded_len`] long (a gather over the pair forces rebuilds it bitwise).
+    disc_sums: Vec<DiscSum>,
+    /// Packed copy of the disc kinematics for the contact loop.
+    hot: Vec<HotDisc>,
+    /// `ω·r` of every disc (m/s), for the contact loop.
+    wr: Vec<f64>,
 }
 
 impl Assembly {
@@ -146,11 +155,8 @@ impl Assembly {
             pairs: Vec::new(),
             active_of: Vec::new(),
             act: WorkList::default(),
-            par_forces: Vec::new(),
             chunk_ends: Vec::new(),
-            disc_sums: Vec::new(),
-            hot: Vec::new(),
-            wr: Vec::new(),
+            scratch: Scratch::default(),
             h_build_inv: Mat2::identity(),
             reach: 0.0,
             disp_bound: 0.0,
@@ -292,7 +298,7 @@ impl Assembly {
             + self.pairs.capacity() * std::mem::size_of::<Pair>()
             + 4 * self.active_of.capacity()
             + self.act.heap_bytes()
-            + self.par_forces.capacity() * std::mem::size_of::<PairForce>()
+            + self.scratch.par_forces.capacity() * std::mem::size_of::<PairForce>()
             + std::mem::size_of::<usize>() * self.chunk_ends.capacity()
     }
 
@@ -332,7 +338,7 @@ impl Assembly {
 
     fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
         let n = self.particles.len();
-        if self.disc_sums.len() != padded_len(n) && !self.act.ph.is_empty() {
+        if self.scratch.disc_sums.len() != padded_len(n) && !self.act.ph.is_empty() {
             // Fresh from deserialization, with physics: scatter the saved state in pair order.
             let mut sums = vec![DiscSum::default(); padded_len(n)];
             let roll = self.physics.rolling.is_some();
@@ -347,9 +353,9 @@ impl Assembly {
                 let r = &self.particles.r;
                 physics::scatter_stored(&mut sums, i, j, [f.fx, f.fy], ph, roll, r[i], r[j]);
             }
-            self.disc_sums = sums;
+            self.scratch.disc_sums = sums;
         }
-        if self.disc_sums.len() != padded_len(n) {
+        if self.scratch.disc_sums.len() != padded_len(n) {
             // Fresh from deserialization: rebuild the disc sums from the saved pair forces.
             let forces: Vec<PairForce> = self
                 .act
@@ -368,7 +374,7 @@ impl Assembly {
                 &self.act.adj_start,
                 &self.act.adj,
             );
-            self.disc_sums = sums;
+            self.scratch.disc_sums = sums;
         }
         let dt = self.dt;
         let m = h_new * self.cell.inverse();
@@ -386,7 +392,7 @@ impl Assembly {
         if self.needs_rebuild() {
             self.rebuild()?;
             // Wrapping moved discs by lattice vectors: refresh the packed copy.
-            pack_hot(&self.particles, &mut self.hot, &mut self.wr);
+            pack_hot(&self.particles, &mut self.scratch.hot, &mut self.scratch.wr);
         } else if self.needs_refresh() {
             self.refresh_work_list();
         }

@@ -1,8 +1,20 @@
 //! The saved form of an [`Assembly`]: the wire struct, its (de)serialization, the optional
 //! physics block of the saved `hist`, and the checks of a decoded state.
+//!
+//! What is saved is the assembly's state: every field but the working list (`active_of`, `act`,
+//! refilled on loading from the saved history), the step's `scratch` buffers (empty after
+//! loading) and the run settings `threads` and `parallel_min_pairs`. The (de)serialization is
+//! written by hand, not derived, because three of the saved arrays are views the assembly does
+//! not hold in that form: `hist` is per pair of the Verlet list while the live tangential
+//! history (and the physics state) sits in the working list's lanes, updated in place by the
+//! contact kernel; `forces` is derived from the geometry; the Verlet-list adjacency
+//! (`adj_start`, `adj`) is only written for readers of the file. A derive over the state would
+//! need them stored in Verlet order — a conversion per step or per save, which is this code.
+//! The saved bytes are a format: `saved_states_load_and_save_again_byte_identically` checks
+//! them against states written by an earlier build (`fixtures/`).
 
 use super::work_list::{adjacency, WorkList, J_ROLE};
-use super::{Assembly, PARALLEL_MIN_PAIRS};
+use super::{Assembly, Scratch, PARALLEL_MIN_PAIRS};
 use crate::dem::cell::PeriodicCell;
 use crate::dem::contact::PairForce;
 use crate::dem::neighbours::Pair;
@@ -22,28 +34,28 @@ use serde::{Deserialize, Serialize};
 /// such a state (its `hist` is longer than the list).
 #[derive(Serialize, Deserialize)]
 struct AssemblyWire<P, C, Q, H, F, U, E, M> {
-    pub(super) particles: P,
-    pub(super) cell: C,
-    pub(super) contact: ContactParams,
-    pub(super) integration: IntegrationParams,
-    pub(super) thickness: f64,
-    pub(super) density: f64,
-    pub(super) dt: f64,
-    pub(super) skin: f64,
-    pub(super) pairs: Q,
-    pub(super) hist: H,
+    particles: P,
+    cell: C,
+    contact: ContactParams,
+    integration: IntegrationParams,
+    thickness: f64,
+    density: f64,
+    dt: f64,
+    skin: f64,
+    pairs: Q,
+    hist: H,
     /// Forces of every pair at the saved positions; read but not used on loading (derived
     /// again from the geometry and the tangential forces).
-    pub(super) forces: F,
-    pub(super) adj_start: U,
-    pub(super) adj: U,
-    pub(super) chunk_ends: E,
-    pub(super) h_build_inv: M,
-    pub(super) reach: f64,
-    pub(super) disp_bound: f64,
-    pub(super) lvel: M,
-    pub(super) steps: u64,
-    pub(super) rebuilds: u64,
+    forces: F,
+    adj_start: U,
+    adj: U,
+    chunk_ends: E,
+    h_build_inv: M,
+    reach: f64,
+    disp_bound: f64,
+    lvel: M,
+    steps: u64,
+    rebuilds: u64,
 }
 
 impl Serialize for Assembly {
@@ -120,11 +132,8 @@ impl<'de> Deserialize<'de> for Assembly {
             pairs: w.pairs,
             active_of: Vec::new(),
             act: WorkList::default(),
-            par_forces: Vec::new(),
             chunk_ends: w.chunk_ends,
-            disc_sums: Vec::new(),
-            hot: Vec::new(),
-            wr: Vec::new(),
+            scratch: Scratch::default(),
             h_build_inv: w.h_build_inv,
             reach: w.reach,
             disp_bound: w.disp_bound,

@@ -141,7 +141,7 @@ impl Assembly {
         } else {
             Vec::new()
         };
-        self.par_forces.clear();
+        self.scratch.par_forces.clear();
         let mut ends = Vec::new();
         let mut last = 0;
         for idx in 1..pairs.len() {
@@ -285,7 +285,7 @@ impl Assembly {
         w.h_inv = self.cell.inverse();
         w.disp0 = self.disp_bound;
         self.act = w;
-        self.par_forces.clear();
+        self.scratch.par_forces.clear();
     }
 
     /// Refill the working list at the current positions, keeping the history.
