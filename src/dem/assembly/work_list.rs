@@ -12,8 +12,7 @@ use std::collections::HashMap;
 /// Margin of the working list as a fraction of the Verlet skin: a pair of the Verlet list is
 /// worked on while its gap is below `ACTIVE_MARGIN · skin` (or it carries history); the working
 /// list is refreshed before motion could close that gap. A smaller margin means fewer pairs in
-/// the contact loop and more refills: 0.1 is 1–4 % faster than 0.2 on an AMD Zen 3 at
-/// 400–8000 discs and the same on a Sapphire-Rapids Xeon (docs/perf3-notes.md, perf4 and perf7);
+/// the contact loop and more refills (the choice is measured in docs/log/performance-log.md);
 /// the results do not depend on it.
 pub(super) const ACTIVE_MARGIN: f64 = 0.1;
 /// The working list is refreshed once the motion bound reaches this fraction of its margin
