@@ -22,9 +22,13 @@ use crate::dem::Assembly;
 use crate::error::{ErrorKind, GmError, GmResult};
 use crate::math::{deviatoric_strain, volumetric_strain, Voigt, Voigt33};
 use crate::rve::driver::strain_update;
-use crate::rve::homogenize::{elastic_tangent, homogenize, Homogenized};
+use crate::rve::homogenize::{
+    elastic_tangent, homogenize, homogenize_known_unbalanced, stress_summary,
+    stress_summary_and_tangent, Homogenized, StressSummary,
+};
 use crate::rve::{generate, RveScene, UpdateSpec};
 use serde::{Deserialize, Serialize};
+use std::sync::OnceLock;
 
 /// How points get their packing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -118,18 +122,12 @@ impl DemRve {
         })
     }
 
-    fn point_from(&self, assembly: Assembly) -> DemPoint {
-        let h = homogenize(&assembly);
+    fn point_from(&self, state: DemState) -> DemPoint {
         DemPoint {
             spec: self.params.rve.update.clone(),
             tangent: self.tangent,
             perturbation: self.params.consistent_perturbation,
-            states: super::Staged::new(DemState {
-                steps0: assembly.steps,
-                assembly,
-                strain: [0.0; 3],
-                homog: h,
-            }),
+            states: super::Staged::new(state),
             pending: None,
         }
     }
@@ -147,16 +145,103 @@ pub fn load_packing_file(path: &str) -> GmResult<Assembly> {
     Ok(a)
 }
 
-#[derive(Clone, Serialize, Deserialize)]
+/// The state of one point: the assembly, the applied strain, and what updates need of the
+/// homogenization (stress, contact count) at once; the rest of [`Homogenized`] (fabric,
+/// coordination, rattlers, …) only when read (docs/engine.md, "Outputs only when read").
+#[derive(Clone)]
 struct DemState {
     assembly: Assembly,
     /// Accumulated applied strain (Voigt, engineering shear).
     strain: Voigt,
-    homog: Homogenized,
+    /// Love stress and contact count of `assembly` (bitwise those of `homog`).
+    summary: StressSummary,
+    /// The unbalanced-force ratio of `assembly` when known (the one its update's relaxation
+    /// computed at the final state, bitwise [`Homogenized::unbalanced`]); saves the net-force
+    /// sums when `homog` is computed.
+    unbalanced: Option<f64>,
+    /// Every homogenized quantity of `assembly`, computed on first read (state vector, save).
+    homog: OnceLock<Homogenized>,
     /// DEM step count of the assembly when the point was created, plus the steps of the
     /// earlier links of warm-started updates (so `assembly.steps − steps0`, the `dem_steps`
     /// state variable, grows by exactly the steps of each update).
     steps0: u64,
+}
+
+impl DemState {
+    /// A state of `assembly` whose homogenization is computed when read.
+    fn new(assembly: Assembly, strain: Voigt, steps0: u64, unbalanced: Option<f64>) -> Self {
+        Self {
+            summary: stress_summary(&assembly),
+            assembly,
+            strain,
+            unbalanced,
+            homog: OnceLock::new(),
+            steps0,
+        }
+    }
+
+    /// Every homogenized quantity, bitwise [`homogenize`] of the assembly (computed once).
+    fn homog(&self) -> &Homogenized {
+        self.homog.get_or_init(|| match self.unbalanced {
+            Some(u) => homogenize_known_unbalanced(&self.assembly, u),
+            None => homogenize(&self.assembly),
+        })
+    }
+
+    /// The assembly changed (an update): its stress summary (given) and the unbalanced ratio
+    /// of its relaxation; the homogenization is dropped until read again.
+    fn updated(&mut self, summary: StressSummary, unbalanced: f64) {
+        self.summary = summary;
+        self.unbalanced = Some(unbalanced);
+        self.homog = OnceLock::new();
+    }
+}
+
+/// The saved form of a [`DemState`]: field names and order are the payload format (unchanged
+/// by the lazy homogenization: the full [`Homogenized`] is written).
+#[derive(Serialize)]
+struct DemStateOut<'a> {
+    assembly: &'a Assembly,
+    strain: &'a Voigt,
+    homog: &'a Homogenized,
+    steps0: u64,
+}
+
+#[derive(Deserialize)]
+struct DemStateIn {
+    assembly: Assembly,
+    strain: Voigt,
+    homog: Homogenized,
+    steps0: u64,
+}
+
+impl Serialize for DemState {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        DemStateOut {
+            assembly: &self.assembly,
+            strain: &self.strain,
+            homog: self.homog(),
+            steps0: self.steps0,
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for DemState {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let w = DemStateIn::deserialize(d)?;
+        Ok(Self {
+            summary: StressSummary {
+                stress: w.homog.stress,
+                contacts: w.homog.contacts,
+            },
+            unbalanced: Some(w.homog.unbalanced),
+            homog: OnceLock::from(w.homog),
+            assembly: w.assembly,
+            strain: w.strain,
+            steps0: w.steps0,
+        })
+    }
 }
 
 struct DemPoint {
@@ -219,15 +304,28 @@ impl DemPoint {
     /// Update with an explicit tangent kind.
     pub fn update_kind(&mut self, dstrain: &Voigt, kind: TangentKind) -> GmResult<Response> {
         check_increment(dstrain, self.spec.max_increment)?;
-        let (trial, increment, unbalanced) = match self.start(dstrain) {
+        // The stress and contact count of the new state, and (with the elastic tangent asked
+        // for) Eq. 9, in one pass over the contacts; the rest of the homogenization waits
+        // until the state is read (`DemState::homog`).
+        let updated = |trial: &mut DemState, unbalanced: f64, kind: TangentKind| {
+            if kind == TangentKind::Elastic {
+                let (summary, d9) = stress_summary_and_tangent(&trial.assembly);
+                trial.updated(summary, unbalanced);
+                Some(d9)
+            } else {
+                trial.updated(stress_summary(&trial.assembly), unbalanced);
+                None
+            }
+        };
+        let (trial, increment, unbalanced, eq9) = match self.start(dstrain) {
             Start::Cold => {
                 let mut trial = self.states.committed.clone();
                 let out = strain_update(&mut trial.assembly, dstrain, 0.0, &self.spec)?;
                 for k in 0..3 {
                     trial.strain[k] += dstrain[k];
                 }
-                trial.homog = homogenize(&trial.assembly);
-                (trial, *dstrain, out.unbalanced)
+                let eq9 = updated(&mut trial, out.unbalanced, kind);
+                (trial, *dstrain, out.unbalanced, eq9)
             }
             Start::Warm(diff) => {
                 let prev = self
@@ -241,12 +339,12 @@ impl DemPoint {
                 for k in 0..3 {
                     trial.strain[k] = c.strain[k] + dstrain[k];
                 }
-                trial.homog = homogenize(&trial.assembly);
+                let eq9 = updated(&mut trial, out.unbalanced, kind);
                 // `dem_steps` (assembly steps − steps0) of a trial is the committed count plus
                 // the steps of the update that made it: the earlier links of a warm chain were
                 // counted by the updates that made them.
                 trial.steps0 = prev.assembly.steps - (c.assembly.steps - c.steps0);
-                (trial, *dstrain, out.unbalanced)
+                (trial, *dstrain, out.unbalanced, eq9)
             }
             Start::Reuse => {
                 let prev = self
@@ -262,15 +360,15 @@ impl DemPoint {
                 // no DEM step: the count of this update is zero
                 let c = &self.states.committed;
                 trial.steps0 = prev.assembly.steps - (c.assembly.steps - c.steps0);
-                (trial, pending.increment, pending.unbalanced)
+                (trial, pending.increment, pending.unbalanced, None)
             }
         };
-        let stress = trial.homog.stress;
+        let stress = trial.summary.stress;
         if !crate::math::all_finite(&stress) {
             return Err(GmError::rve("RVE stress became non-finite"));
         }
         let tangent = match kind {
-            TangentKind::Elastic => elastic_tangent(&trial.assembly),
+            TangentKind::Elastic => eq9.unwrap_or_else(|| elastic_tangent(&trial.assembly)),
             TangentKind::Secant => self.secant(&trial, dstrain),
             TangentKind::Consistent => self.perturbed_tangent(&trial)?,
         };
@@ -282,7 +380,7 @@ impl DemPoint {
         if unbalanced > self.spec.unbalanced_limit {
             step_ratio = step_ratio.min(0.5);
         }
-        if trial.homog.contacts == 0 {
+        if trial.summary.contacts == 0 {
             step_ratio = step_ratio.min(0.5);
         }
         self.states.trial = Some(trial);
@@ -302,7 +400,7 @@ impl DemPoint {
     fn secant(&self, trial: &DemState, dstrain: &Voigt) -> Voigt33 {
         let d9 = elastic_tangent(&trial.assembly);
         let ds: Vec<f64> = (0..3)
-            .map(|k| trial.homog.stress[k] - self.states.committed.homog.stress[k])
+            .map(|k| trial.summary.stress[k] - self.states.committed.summary.stress[k])
             .collect();
         let num: f64 = (0..3).map(|k| ds[k] * dstrain[k]).sum();
         let dd = crate::math::mat_vec(&d9, dstrain);
@@ -326,7 +424,7 @@ impl DemPoint {
             strain_update(&mut a, &de, 0.0, &self.spec)?;
             let s = a.stress();
             for i in 0..3 {
-                d[i][k] = (s[i] - trial.homog.stress[i]) / h;
+                d[i][k] = (s[i] - trial.summary.stress[i]) / h;
             }
         }
         Ok(d)
@@ -350,7 +448,7 @@ impl MaterialPoint for DemPoint {
     }
     fn state(&self) -> Vec<f64> {
         let s = self.latest();
-        let h = &s.homog;
+        let h = s.homog();
         vec![
             h.p,
             h.q,
@@ -375,7 +473,7 @@ impl MaterialPoint for DemPoint {
         ]
     }
     fn stress(&self) -> Voigt {
-        self.latest().homog.stress
+        self.latest().summary.stress
     }
     fn save_payload(&self) -> GmResult<Vec<u8>> {
         super::encode_payload("dem_rve", &self.states.committed)
@@ -420,13 +518,14 @@ impl Model for DemRve {
                     .0
             }
         };
-        Ok(Box::new(self.point_from(assembly)))
+        let steps0 = assembly.steps;
+        Ok(Box::new(self.point_from(DemState::new(
+            assembly, [0.0; 3], steps0, None,
+        ))))
     }
     fn load_point(&self, payload: &[u8]) -> GmResult<Box<dyn MaterialPoint>> {
         let committed: DemState = super::decode_payload("dem_rve", payload)?;
-        let mut p = self.point_from(committed.assembly.clone());
-        p.states.committed = committed;
-        Ok(Box::new(p))
+        Ok(Box::new(self.point_from(committed)))
     }
     fn threads(&self) -> usize {
         self.threads
