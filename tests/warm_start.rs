@@ -322,3 +322,43 @@ fn paper_fast_preset_is_paper_2013_plus_the_levers() {
         _ => panic!("paper-fast is a dem_rve scene"),
     }
 }
+
+/// The three presets of the speed–accuracy front of the paper's problem
+/// (docs/results/study.md, "Three presets"): `balanced` is `paper-fast` and `accurate` is
+/// `paper-2013`, key for key (only the titles differ); `fast` is the 400-disc variant of the
+/// paper's setting.
+#[test]
+fn balanced_and_accurate_presets_are_paper_fast_and_paper_2013() {
+    let parse = |t: &str| -> toml::Table { toml::from_str(t).unwrap() };
+    let untitled = |mut t: toml::Table| {
+        assert!(t.remove("title").is_some());
+        t
+    };
+    let p = |name: &str| match name {
+        "paper-2013" => include_str!("../examples/biaxial/presets/paper-2013.toml"),
+        "paper-fast" => include_str!("../examples/biaxial/presets/paper-fast.toml"),
+        "balanced" => include_str!("../examples/biaxial/presets/balanced.toml"),
+        "accurate" => include_str!("../examples/biaxial/presets/accurate.toml"),
+        "fast" => include_str!("../examples/biaxial/presets/fast.toml"),
+        _ => unreachable!(),
+    };
+    assert_eq!(
+        untitled(parse(p("balanced"))),
+        untitled(parse(p("paper-fast")))
+    );
+    assert_eq!(
+        untitled(parse(p("accurate"))),
+        untitled(parse(p("paper-2013")))
+    );
+    // fast: the paper's setting with 400-disc RVEs and 0.1 % increments
+    let fast = untitled(parse(p("fast")));
+    let paper = untitled(parse(p("paper-2013")));
+    let count = |t: &toml::Table| -> toml::Value {
+        t["material"]["law"]["rve"]["particles"].as_table().unwrap()["count"].clone()
+    };
+    assert_eq!(count(&fast).as_integer(), Some(400));
+    assert_eq!(count(&paper).as_integer(), Some(2000));
+    assert_eq!(fast["mesh"], paper["mesh"]);
+    assert_eq!(fast["boundary"], paper["boundary"]);
+    assert_eq!(fast["loading"]["increment"].as_float(), Some(1e-3));
+}

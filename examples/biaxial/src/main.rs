@@ -21,7 +21,7 @@ const DEFAULT_PRESET: &str = "fast-switch";
 struct Cli {
     /// Scene TOML file (default: the preset).
     scene: Option<PathBuf>,
-    /// Built-in preset: fast-switch (default), fast, fast-seeded, fast-imperfect, fine-imperfect, paper-2013, quick, elastic, drucker-prager.
+    /// Built-in preset: fast-switch (default), fast, fast-seeded, fast-imperfect, fine-imperfect, paper-2013, paper-fast, balanced, accurate, quick, elastic, drucker-prager.
     #[arg(long)]
     preset: Option<String>,
     /// Output folder (default: out/biaxial-<preset or scene name>).

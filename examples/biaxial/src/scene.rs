@@ -288,6 +288,8 @@ pub struct Scene {
 pub const PRESETS: &[(&str, &str)] = &[
     ("paper-2013", include_str!("../presets/paper-2013.toml")),
     ("paper-fast", include_str!("../presets/paper-fast.toml")),
+    ("balanced", include_str!("../presets/balanced.toml")),
+    ("accurate", include_str!("../presets/accurate.toml")),
     ("fast", include_str!("../presets/fast.toml")),
     ("fast-seeded", include_str!("../presets/fast-seeded.toml")),
     ("fast-switch", include_str!("../presets/fast-switch.toml")),
