@@ -290,6 +290,17 @@ gm_status gm_revert(gm_point *point);
 // `point` NULL or valid; `values` NULL or valid for `len` doubles; `written` NULL or writable.
 gm_status gm_state(const gm_point *point, double *values, size_t len, size_t *written);
 
+// One internal variable of the latest state: `*value = ` the variable at `index` in
+// `gm_state_names` order (bitwise what `gm_state` gives there). Cheaper than `gm_state` for
+// variables a law knows without its full read-out — for `dem_rve`: `dem_steps`, `contacts`
+// and the strains (fabric, coordination and the rest are computed when first read). An index
+// at or past `gm_model_state_count` is `GM_ERR_INVALID_INPUT` (`*value` not written).
+// Thread safety: not concurrently with an update of the same point.
+//
+// # Safety
+// `point` NULL or valid; `value` NULL or valid for one double.
+gm_status gm_state_value(const gm_point *point, size_t index, double *value);
+
 // Latest stress (trial if an update is pending, else committed): Pa, tension positive,
 // Voigt (xx, yy, xy). Thread safety: not concurrently with an update of the same point.
 //

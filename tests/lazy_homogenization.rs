@@ -573,3 +573,80 @@ fn cost_of_the_homogenization_in_dem_steps() {
         );
     }
 }
+
+/// `gm_state_value` (one variable through the C ABI) is bitwise `gm_state`'s entry for every
+/// index and both states; reading `dem_steps`, `contacts` or a strain that way runs no full
+/// homogenization; an index past the end is refused with nothing written.
+#[test]
+fn one_state_value_through_the_c_abi_is_bitwise_and_needs_no_full_homogenization() {
+    use grainmat::capi::*;
+    let text = std::ffi::CString::new(scene(0.0)).unwrap();
+    let (mut m, mut p) = (std::ptr::null_mut(), std::ptr::null_mut());
+    let (mut s, mut t, mut r) = ([0.0; 3], [0.0; 9], 0.0);
+    let mut n = 0usize;
+    // SAFETY: NUL-terminated scene, local out-pointers and buffers throughout; handles freed once.
+    unsafe {
+        assert_eq!(gm_model_new(text.as_ptr(), &mut m), GM_OK);
+        assert_eq!(gm_init_point(m, 0, &mut p), GM_OK);
+        assert_eq!(gm_model_state_count(m, &mut n), GM_OK);
+        let value = |i: usize| {
+            let mut v = f64::NAN;
+            assert_eq!(gm_state_value(p, i, &mut v), GM_OK);
+            v
+        };
+        let names = model_from_text(&scene(0.0)).unwrap().state_names();
+        let cheap = [
+            "eps_v",
+            "eps_q",
+            "dem_steps",
+            "contacts",
+            "strain_xx",
+            "strain_yy",
+            "gamma_xy",
+        ];
+        for step in 0..3 {
+            let de = [1e-4, -3e-4 * (step + 1) as f64, 2e-5];
+            assert_eq!(
+                gm_update(p, de.as_ptr(), s.as_mut_ptr(), t.as_mut_ptr(), &mut r),
+                GM_OK
+            );
+            let c0 = full_homogenizations();
+            for (i, name) in names.iter().enumerate().filter(|(_, n)| cheap.contains(n)) {
+                let v = value(i);
+                assert!(v.is_finite(), "{name}");
+            }
+            assert_eq!(
+                full_homogenizations(),
+                c0,
+                "a cheap variable ran the full read-out"
+            );
+            let mut all = vec![0.0; n];
+            assert_eq!(gm_state(p, all.as_mut_ptr(), n, &mut n), GM_OK);
+            for (i, name) in names.iter().enumerate() {
+                assert_eq!(value(i).to_bits(), all[i].to_bits(), "{name}, trial {step}");
+            }
+            if step == 1 {
+                assert_eq!(gm_revert(p), GM_OK);
+            } else {
+                assert_eq!(gm_commit(p), GM_OK);
+            }
+            assert_eq!(gm_state(p, all.as_mut_ptr(), n, &mut n), GM_OK);
+            for (i, name) in names.iter().enumerate() {
+                assert_eq!(
+                    value(i).to_bits(),
+                    all[i].to_bits(),
+                    "{name}, committed {step}"
+                );
+            }
+        }
+        let mut v = 7.0;
+        assert_eq!(gm_state_value(p, n, &mut v), GM_ERR_INVALID_INPUT);
+        assert_eq!(v, 7.0);
+        assert_eq!(
+            gm_state_value(p, 0, std::ptr::null_mut()),
+            GM_ERR_NULL_ARGUMENT
+        );
+        gm_point_free(p);
+        gm_model_free(m);
+    }
+}

@@ -245,6 +245,37 @@ pub unsafe extern "C" fn gm_state(
     })
 }
 
+/// One internal variable of the latest state: `*value = ` the variable at `index` in
+/// `gm_state_names` order (bitwise what `gm_state` gives there). Cheaper than `gm_state` for
+/// variables a law knows without its full read-out — for `dem_rve`: `dem_steps`, `contacts`
+/// and the strains (fabric, coordination and the rest are computed when first read). An index
+/// at or past `gm_model_state_count` is `GM_ERR_INVALID_INPUT` (`*value` not written).
+/// Thread safety: not concurrently with an update of the same point.
+///
+/// # Safety
+/// `point` NULL or valid; `value` NULL or valid for one double.
+#[no_mangle]
+pub unsafe extern "C" fn gm_state_value(
+    point: *const gm_point,
+    index: usize,
+    value: *mut f64,
+) -> gm_status {
+    boundary("gm_state_value", || {
+        nonnull!(point, value);
+        // SAFETY: checked non-NULL; valid per contract.
+        let p = unsafe { point_ref(point) };
+        let v = p.point.state_value(index).ok_or_else(|| {
+            GmError::new(
+                ErrorKind::InvalidInput,
+                format!("gm_state_value: index {index} is past the law's state variables"),
+            )
+        })?;
+        // SAFETY: value non-NULL; writable per contract.
+        unsafe { write_one(value, v) };
+        Ok(())
+    })
+}
+
 /// Latest stress (trial if an update is pending, else committed): Pa, tension positive,
 /// Voigt (xx, yy, xy). Thread safety: not concurrently with an update of the same point.
 ///

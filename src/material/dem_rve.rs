@@ -472,6 +472,21 @@ impl MaterialPoint for DemPoint {
             s.strain[2],
         ]
     }
+    fn state_value(&self, index: usize) -> Option<f64> {
+        // The variables an update knows without the full homogenization (same values as
+        // `state()`); the others compute it (once per state) as `state()` does.
+        let s = self.latest();
+        match *STATE_NAMES.get(index)? {
+            "eps_v" => Some(volumetric_strain(&s.strain)),
+            "eps_q" => Some(deviatoric_strain(&s.strain)),
+            "dem_steps" => Some((s.assembly.steps - s.steps0) as f64),
+            "contacts" => Some(s.summary.contacts as f64),
+            "strain_xx" => Some(s.strain[0]),
+            "strain_yy" => Some(s.strain[1]),
+            "gamma_xy" => Some(s.strain[2]),
+            _ => self.state().get(index).copied(),
+        }
+    }
     fn stress(&self) -> Voigt {
         self.latest().summary.stress
     }

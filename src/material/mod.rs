@@ -61,6 +61,11 @@ pub trait MaterialPoint: Send {
     /// Internal variables of the latest state (trial if an update is pending, else committed),
     /// in the order of [`Model::state_names`].
     fn state(&self) -> Vec<f64>;
+    /// Internal variable `index` of the latest state (`None` past the end): bitwise
+    /// `state()[index]`, cheaper for a law that computes some variables only when read.
+    fn state_value(&self, index: usize) -> Option<f64> {
+        self.state().get(index).copied()
+    }
     /// Current stress (trial if pending, else committed), Pa, tension positive.
     fn stress(&self) -> Voigt;
     /// Serialize the committed state (payload only; the versioned envelope is added by the caller).

@@ -125,6 +125,9 @@ def _load():
     if hasattr(lib, "gm_status_name"):
         lib.gm_status_name.restype = _c.c_char_p
         lib.gm_status_name.argtypes = [_ST]
+    if hasattr(lib, "gm_state_value"):
+        lib.gm_state_value.restype = _ST
+        lib.gm_state_value.argtypes = [_P, _c.c_size_t, _c.POINTER(_c.c_double)]
     if hasattr(lib, "gm_model_warnings"):
         lib.gm_model_warnings.restype = _ST
         lib.gm_model_warnings.argtypes = [_P, _c.c_char_p, _c.c_size_t, _SZ]
@@ -386,6 +389,16 @@ class Point:
         w = _c.c_size_t()
         _check(_lib.gm_state(self._h, _dptr(v), len(v), _c.byref(w)))
         return v[: w.value].copy()
+
+    def state_value(self, name):
+        """One internal variable of the latest state, by name or index (bitwise ``state()``'s
+        entry; cheaper for counters such as ``dem_steps``)."""
+        i = self.model.state_names.index(name) if isinstance(name, str) else int(name)
+        if not hasattr(_lib, "gm_state_value"):
+            return float(self.state()[i])
+        v = _c.c_double()
+        _check(_lib.gm_state_value(self._h, i, _c.byref(v)))
+        return v.value
 
     def state_dict(self):
         return dict(zip(self.model.state_names, self.state().tolist()))

@@ -208,6 +208,12 @@ class DemRve(unittest.TestCase):
         b = q.update([-1e-4, 1e-4, 0])
         self.assertEqual(a[0].tobytes(), b[0].tobytes())
         self.assertGreater(pts[1].state_dict()["p"], 0.0)
+        full = pts[1].state()
+        for i, name in enumerate(m.state_names):
+            self.assertEqual(pts[1].state_value(name), full[i])
+        self.assertGreater(pts[1].state_value("dem_steps"), 0.0)
+        with self.assertRaises(gm.GrainmatError):
+            pts[1].state_value(len(m.state_names))
 
 
 if __name__ == "__main__":

@@ -53,6 +53,11 @@ pub trait MaterialBackend {
     fn revert(&mut self) -> Result<(), MatError>;
     /// Internal variables of every point (latest state).
     fn states(&self) -> Result<Vec<Vec<f64>>, MatError>;
+    /// Variable `index` (in [`Self::state_names`] order) of every point's latest state: bitwise
+    /// the entries of [`Self::states`], cheaper where the library reads one variable alone.
+    fn state_values(&self, index: usize) -> Result<Vec<f64>, MatError> {
+        Ok(self.states()?.iter().map(|s| s[index]).collect())
+    }
     /// Committed states, one opaque buffer per point.
     fn save(&self) -> Result<Vec<Vec<u8>>, MatError>;
     /// Replace every point by one loaded from `bufs` (same count).

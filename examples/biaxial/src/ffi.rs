@@ -90,6 +90,8 @@ struct Api {
     last_error: unsafe extern "C" fn(*mut c_char, usize) -> usize,
     /// Optional (a newer entry point): `None` if the library does not export it.
     critical_band: Option<unsafe extern "C" fn(*const f64, f64, *mut f64) -> Status>,
+    /// Optional (a newer entry point): one state variable of a point.
+    state_value: Option<unsafe extern "C" fn(*const GmPoint, usize, *mut f64) -> Status>,
     /// Optional (a newer entry point): the scene's warnings.
     model_warnings:
         Option<unsafe extern "C" fn(*const GmModel, *mut c_char, usize, *mut usize) -> Status>,
@@ -219,6 +221,7 @@ impl Library {
                 last_error: symbol(&h, "gm_last_error")?,
                 critical_band: symbol(&h, "gm_critical_band").ok(),
                 model_warnings: symbol(&h, "gm_model_warnings").ok(),
+                state_value: symbol(&h, "gm_state_value").ok(),
             }
         };
         // Never dlclose (see the module comment): give up the handle without closing it.
@@ -524,6 +527,20 @@ impl MaterialBackend for Plugin {
             let st = unsafe { (self.lib.api.state)(p, v.as_mut_ptr(), m, &mut written) };
             self.lib.check(st, "gm_state")?;
             v.truncate(written);
+            all.push(v);
+        }
+        Ok(all)
+    }
+    fn state_values(&self, index: usize) -> Result<Vec<f64>, MatError> {
+        let Some(f) = self.lib.api.state_value else {
+            return Ok(self.states()?.iter().map(|s| s[index]).collect());
+        };
+        let mut all = Vec::with_capacity(self.points.len());
+        for &p in &self.points {
+            let mut v = 0.0;
+            // SAFETY: live point; v a valid out pointer.
+            let st = unsafe { f(p, index, &mut v) };
+            self.lib.check(st, "gm_state_value")?;
             all.push(v);
         }
         Ok(all)

@@ -497,9 +497,10 @@ impl<'a> Solver<'a> {
         let mut dem_steps = 0.0;
         if res.is_ok() {
             if let Some(k) = self.dem_index {
-                let st = self.mat.states()?;
+                // One variable: a dem_rve point computes its full read-out only when asked.
+                let st = self.mat.state_values(k)?;
                 for (p, s) in st.iter().enumerate() {
-                    dem_steps += s[k] - self.state.dem_steps_committed[p];
+                    dem_steps += s - self.state.dem_steps_committed[p];
                 }
             }
         }
@@ -740,10 +741,8 @@ impl<'a> Solver<'a> {
         let t0 = Instant::now();
         self.mat.commit().map_err(|e| e.to_string())?;
         if let Some(k) = self.dem_index {
-            let st = self.mat.states().map_err(|e| e.to_string())?;
-            for (p, s) in st.iter().enumerate() {
-                self.state.dem_steps_committed[p] = s[k];
-            }
+            let st = self.mat.state_values(k).map_err(|e| e.to_string())?;
+            self.state.dem_steps_committed = st;
         }
         self.material_time += t0.elapsed().as_secs_f64();
         let s = &mut self.state;
