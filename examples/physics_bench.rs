@@ -28,14 +28,29 @@ use grainmat::rve::{generate, homogenize, RveScene};
 use std::ffi::{c_char, c_void, CString};
 use std::time::Instant;
 
-fn arg(name: &str) -> Option<String> {
-    let mut it = std::env::args();
-    while let Some(a) = it.next() {
-        if a == name {
-            return it.next();
-        }
-    }
-    None
+/// Steps/s of the optional contact physics against everything off, and (with `--baseline`) this
+/// library against another through the C ABI, paired per increment.
+#[derive(clap::Parser)]
+#[command(name = "physics_bench")]
+struct Args {
+    /// Discs of the RVE.
+    #[arg(long, default_value_t = 1000)]
+    count: usize,
+    /// DEM steps per run (part 1).
+    #[arg(long, default_value_t = 2000)]
+    steps: usize,
+    /// Interleaved rounds (medians are taken over them).
+    #[arg(long, default_value_t = 5)]
+    rounds: usize,
+    /// Library to compare this one with (part 2; skipped without it).
+    #[arg(long)]
+    baseline: Option<String>,
+    /// The library measured against the baseline.
+    #[arg(long, default_value = "target/release/libgrainmat.so")]
+    current: String,
+    /// Only run part 2's increments on this library, once (for an instruction count).
+    #[arg(long)]
+    only: Option<String>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -217,13 +232,12 @@ fn only(lib: &str, count: usize) {
 }
 
 fn main() {
-    let count: usize = arg("--count").map_or(1000, |v| v.parse().unwrap());
-    if let Some(lib) = arg("--only") {
-        only(&lib, count);
+    let args = <Args as clap::Parser>::parse();
+    let (count, steps, rounds) = (args.count, args.steps, args.rounds);
+    if let Some(lib) = &args.only {
+        only(lib, count);
         return;
     }
-    let steps: usize = arg("--steps").map_or(2000, |v| v.parse().unwrap());
-    let rounds: usize = arg("--rounds").map_or(5, |v| v.parse().unwrap());
     println!(
         "# physics_bench: {count} discs, {steps} steps per run, {rounds} interleaved rounds, median"
     );
@@ -271,11 +285,11 @@ fn main() {
         h * off
     );
 
-    let Some(baseline) = arg("--baseline") else {
+    let Some(baseline) = args.baseline else {
         println!("(no --baseline LIB: today's engine vs this one skipped)");
         return;
     };
-    let current = arg("--current").unwrap_or_else(|| "target/release/libgrainmat.so".into());
+    let current = args.current;
     let (old, new) = (Lib::open(&baseline), Lib::open(&current));
     let scene = abi_scene(count);
     let (po, pn) = (old.point(&scene), new.point(&scene));
