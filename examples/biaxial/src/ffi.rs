@@ -322,24 +322,36 @@ impl Plugin {
         let Some(f) = self.lib.api.model_warnings else {
             return Ok(Vec::new());
         };
+        let text = self.model_text(f, "gm_model_warnings")?;
+        Ok(text.lines().map(str::to_owned).collect())
+    }
+
+    /// Query-then-fill for the model's `(buf, len, written)` text calls.
+    fn model_text(
+        &self,
+        f: unsafe extern "C" fn(*const GmModel, *mut c_char, usize, *mut usize) -> Status,
+        what: &str,
+    ) -> Result<String, MatError> {
         let mut need = 0usize;
-        // SAFETY: model live; NULL/0 is a size query.
+        // SAFETY: model live; NULL/0 is a size query as the ABI allows.
         let st = unsafe { f(self.model, std::ptr::null_mut(), 0, &mut need) };
-        self.lib.check(st, "gm_model_warnings")?;
+        if st != GM_OK && st != GM_ERR_BUFFER_TOO_SMALL {
+            self.lib.check(st, what)?;
+        }
         let mut buf = vec![0u8; need.max(1)];
+        let mut written = 0usize;
         // SAFETY: buf writable for buf.len() bytes.
         let st = unsafe {
             f(
                 self.model,
                 buf.as_mut_ptr() as *mut c_char,
                 buf.len(),
-                &mut need,
+                &mut written,
             )
         };
-        self.lib.check(st, "gm_model_warnings")?;
+        self.lib.check(st, what)?;
         let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
-        let text = String::from_utf8_lossy(&buf[..end]).into_owned();
-        Ok(text.lines().map(str::to_owned).collect())
+        Ok(String::from_utf8_lossy(&buf[..end]).into_owned())
     }
 
     fn query_names(&self) -> Result<Vec<String>, MatError> {
@@ -347,27 +359,7 @@ impl Plugin {
         // SAFETY: model live, count a valid out pointer.
         let st = unsafe { (self.lib.api.model_state_count)(self.model, &mut count) };
         self.lib.check(st, "gm_model_state_count")?;
-        let mut need = 0usize;
-        // SAFETY: size query with NULL/0 as the ABI allows.
-        let st =
-            unsafe { (self.lib.api.state_names)(self.model, std::ptr::null_mut(), 0, &mut need) };
-        if st != GM_OK && st != GM_ERR_BUFFER_TOO_SMALL {
-            self.lib.check(st, "gm_state_names")?;
-        }
-        let mut buf = vec![0u8; need.max(1)];
-        let mut written = 0usize;
-        // SAFETY: buf writable for buf.len() bytes.
-        let st = unsafe {
-            (self.lib.api.state_names)(
-                self.model,
-                buf.as_mut_ptr() as *mut c_char,
-                buf.len(),
-                &mut written,
-            )
-        };
-        self.lib.check(st, "gm_state_names")?;
-        let end = buf.iter().position(|&b| b == 0).unwrap_or(buf.len());
-        let text = String::from_utf8_lossy(&buf[..end]).into_owned();
+        let text = self.model_text(self.lib.api.state_names, "gm_state_names")?;
         let names: Vec<String> = if text.is_empty() {
             Vec::new()
         } else {
