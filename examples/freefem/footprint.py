@@ -172,36 +172,19 @@ def main():
         (a * (1 + b * -g) / 4 * 2 / hx, b * (1 + a * -g) / 4 * 2 / hy)
         for a, b in [(-1, -1), (1, -1), (1, 1), (-1, 1)]
     ]
-    area = hx * hy / 2  # a triangle: half a cell
-    lam_grad = [(-1 / hx, -1 / hy), (1 / hx, 0.0), (0.0, 1 / hy)]
-
-    def p2_grads(lam):
-        out = [tuple((4 * lam[i] - 1) * c for c in lam_grad[i]) for i in range(3)]
-        for i, j in [(0, 1), (1, 2), (2, 0)]:
-            out.append(tuple(4 * (lam[j] * lam_grad[i][k] + lam[i] * lam_grad[j][k]) for k in range(2)))
-        return out
-
-    mids = [(0.5, 0.5, 0.0), (0.0, 0.5, 0.5), (0.5, 0.0, 0.5)]
-    # qf5pT (7 points, degree 5): barycentric coordinates and weights (fractions of the area)
-    a, b, wa = 0.059715871789770, 0.470142064105115, 0.132394152788506
-    c, d, wc = 0.797426985353087, 0.101286507323456, 0.125939180544827
-    qf5 = [((1 / 3, 1 / 3, 1 / 3), 0.225)]
-    qf5 += [(p, wa) for p in [(a, b, b), (b, a, b), (b, b, a)]]
-    qf5 += [(p, wc) for p in [(c, d, d), (d, c, d), (d, d, c)]]
+    points = element_points(hx, hy)  # (gradients, weight) of each point, per element
     print(f"one point's stress jump of {jump / 1e3:.0f} kPa at q = {q / 1e3:.0f} kPa "
           f"(reference norm: {ref_lin:.4g} N/m linear edges, {ref_p2:.4g} N/m P2)")
-    # the criss-cross cell: 4 triangles around the centre (bottom, right, top, left)
-    a_, b_, c_, d_, m_ = (0, 0), (hx, 0), (hx, hy), (0, hy), (hx / 2, hy / 2)
-    cross = [p1_grads(t) for t in [(a_, b_, m_), (b_, c_, m_), (c_, d_, m_), (d_, a_, m_)]]
     print("| jump | Q1, 2x2 Gauss point | P1, 1 point per triangle | P1 criss-cross (p1x), point (largest) "
           "| P2, qf2pT point (largest) | P2, qf5pT point (largest) |")
     print("| --- | --- | --- | --- | --- | --- |")
     for name, ds in [("sigma_xx", (jump, 0, 0)), ("sigma_yy", (0, jump, 0)), ("sigma_xy", (0, 0, jump))]:
         rq = nodal_norm(q1, hx * hy / 4, ds) / ref_lin
-        rp1 = nodal_norm(lam_grad, area, ds) / ref_lin
-        rp2 = max(nodal_norm(p2_grads(m), area / 3, ds) for m in mids) / ref_p2
-        rp7 = max(nodal_norm(p2_grads(m), area * w, ds) for m, w in qf5) / ref_p2
-        rpx = max(nodal_norm(gr, ar, ds) for gr, ar in cross) / ref_lin
+        def worst(element, ref):
+            return max(nodal_norm(gr, w, ds) for gr, w in points[element]) / ref
+
+        rp1, rpx = worst("p1", ref_lin), worst("p1x", ref_lin)
+        rp2, rp7 = worst("p2", ref_p2), worst("p2-7", ref_p2)
         print(f"| {name} | {rq:.2e} | {rp1:.2e} ({rp1 / rq:.2f}x) | {rpx:.2e} ({rpx / rq:.2f}x) "
               f"| {rp2:.2e} ({rp2 / rq:.2f}x) | {rp7:.2e} ({rp7 / rq:.2f}x) |")
 
