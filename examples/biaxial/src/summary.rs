@@ -37,6 +37,12 @@ pub struct Summary {
     pub newton_iterations_per_increment: f64,
     pub cutbacks: usize,
     pub accepted_unconverged: usize,
+    /// `solver.accept_tolerance` of the scene (stated for Q1, docs/hosts.md).
+    pub accept_tolerance: f64,
+    /// The footprint ratio ρ of this discretization (1 for Q1 and B-bar) and the tolerance the
+    /// run accepted under, `ρ · accept_tolerance` (the same keys as the other hosts').
+    pub footprint_ratio: f64,
+    pub accept_tolerance_effective: f64,
     pub rve_updates: u64,
     pub dem_steps: f64,
     pub dem_steps_per_rve_update: f64,

@@ -258,6 +258,10 @@ fn elastic_biaxial_matches_the_analytic_solution() {
     ] {
         assert!(j.get(k).is_some(), "summary lacks {k}");
     }
+    // the common acceptance rule: Q1's footprint ratio is 1, the tolerance accepted under is the
+    // scene's (the same keys as the FreeFEM and FEniCSx hosts write)
+    assert_eq!(j["footprint_ratio"], 1.0);
+    assert_eq!(j["accept_tolerance_effective"], j["accept_tolerance"]);
     assert!(
         j["localization_onset_axial_strain"].is_null(),
         "no localization in a homogeneous elastic sample"
