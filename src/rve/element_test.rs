@@ -193,7 +193,8 @@ pub fn run_element_test(
     let mut rows = vec![record(a, 0, &h_start)];
     let mut servo = Servo::new(a, 1.0, rate);
     let every = record_every.max(1);
-    match *test {
+    // Tests of a fixed step count give their controls and count to the one loop below.
+    let fixed: Option<([Control; 3], u64)> = match *test {
         ElementTest::Biaxial {
             axial_strain,
             confining,
@@ -209,13 +210,7 @@ pub fn run_element_test(
             ];
             // The servo's rate limit must let it follow dilation.
             servo.max_strain_per_step = 5.0 * rate;
-            for k in 1..=n {
-                servo.step(a, &ctrl)?;
-                if k % every == 0 || k == n {
-                    rows.push(record(a, k, &h_start));
-                    progress(k, n);
-                }
-            }
+            Some((ctrl, n))
         }
         ElementTest::SimpleShear {
             shear_strain,
@@ -228,13 +223,7 @@ pub fn run_element_test(
                 Control::StrainPerStep(shear_strain / n as f64),
             ];
             servo.max_strain_per_step = 5.0 * rate;
-            for k in 1..=n {
-                servo.step(a, &ctrl)?;
-                if k % every == 0 || k == n {
-                    rows.push(record(a, k, &h_start));
-                    progress(k, n);
-                }
-            }
+            Some((ctrl, n))
         }
         ElementTest::Isotropic { p_final, shear } => {
             let ctrl = [
@@ -260,6 +249,7 @@ pub fn run_element_test(
                     return Err(GmError::rve("isotropic compression did not reach p_final"));
                 }
             }
+            None
         }
         ElementTest::StrainPath { strain } => {
             let m = strain.iter().fold(0.0f64, |a, v| a.max(v.abs()));
@@ -269,12 +259,15 @@ pub fn run_element_test(
                 Control::StrainPerStep(strain[1] / n as f64),
                 Control::StrainPerStep(strain[2] / n as f64),
             ];
-            for k in 1..=n {
-                servo.step(a, &ctrl)?;
-                if k % every == 0 || k == n {
-                    rows.push(record(a, k, &h_start));
-                    progress(k, n);
-                }
+            Some((ctrl, n))
+        }
+    };
+    if let Some((ctrl, n)) = fixed {
+        for k in 1..=n {
+            servo.step(a, &ctrl)?;
+            if k % every == 0 || k == n {
+                rows.push(record(a, k, &h_start));
+                progress(k, n);
             }
         }
     }
