@@ -1,8 +1,12 @@
 //! The study's machinery measures what it claims (examples/study): the Pareto front of a
 //! synthetic set is the brute-force one; errors below the reference's scatter are not claimed;
 //! the element-test metrics read known curves right; the DEM cost counted grows as the strain
-//! per step shrinks; and the seed-to-seed scatter of an RVE shrinks from 100 to 1000 discs.
+//! per step shrinks; the seed-to-seed scatter of an RVE shrinks from 100 to 1000 discs; and
+//! the host levels name their run folders by the scene's physics and read completed runs back.
 
+#[path = "../examples/study/bvp.rs"]
+#[allow(dead_code)]
+mod bvp;
 #[path = "../examples/study/pareto.rs"]
 #[allow(dead_code)]
 mod pareto;
@@ -286,4 +290,79 @@ fn seed_to_seed_scatter_shrinks_from_100_to_1000_discs() {
         let fb = error_stat(&large[k], &large[k]).rel_floor;
         assert!(fb < fa, "{name}: floor {fb:.3e} vs {fa:.3e}");
     }
+}
+
+/// A scene's run folder is named by its physics: outputs do not change it, the seed and any
+/// physical or numerical key do (so a hand-made run of the same scene can stand in for `--reuse`).
+#[test]
+fn host_run_folders_are_named_by_the_scenes_physics() {
+    let base = "[mesh]\nnx = 6\nny = 10\n\n[solver]\ntolerance = 3e-3\n";
+    let with_outputs = format!("{base}\n[output]\nvtu = true\nsave_every = 10\n");
+    let respaced = "[solver]\ntolerance = 0.003\n[mesh]\nny = 10\nnx = 6\n[output]\nvtu = false\n";
+    let n = bvp::run_name(base, 1);
+    assert_eq!(n, bvp::run_name(&with_outputs, 1));
+    assert_eq!(
+        n,
+        bvp::run_name(respaced, 1),
+        "formatting and key order are not physics"
+    );
+    assert_ne!(n, bvp::run_name(base, 2));
+    assert_ne!(n, bvp::run_name(&base.replace("3e-3", "1e-3"), 1));
+    // The study's own scene text of a variant names the same folder as the bare preset text.
+    let v = bvp::Variant {
+        preset: None,
+        overrides: vec![],
+    };
+    let text = bvp::variant_scene(base, &v, 1).unwrap();
+    let seeded = format!("{base}\n[material.law.rve.packing]\nseed = 1\n");
+    assert_eq!(bvp::run_name(&text, 1), bvp::run_name(&seeded, 1));
+}
+
+/// The host metrics of a known curve, read back from a run folder: peak from the summary,
+/// q at the end and its mean over the last tenth of the loading from the curve; a run that did
+/// not complete is refused (never reused as a result).
+#[test]
+fn host_metrics_of_a_known_run_folder() {
+    let dir = std::env::temp_dir().join(format!("grainmat-study-host-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // q = 100 kPa × (1 + k) at ea = k × 0.5 %, k = 0..10 (to 5 %).
+    let mut csv = String::from("increment,axial_strain,deviatoric_stress_Pa,volumetric_strain\n");
+    for k in 0..=10 {
+        let _ = std::fmt::Write::write_fmt(
+            &mut csv,
+            format_args!(
+                "{k},{},{},{}\n",
+                k as f64 * 0.005,
+                1e5 * (1.0 + k as f64),
+                -1e-4 * k as f64
+            ),
+        );
+    }
+    std::fs::write(dir.join("curve.csv"), csv).unwrap();
+    let summary = |status: &str| {
+        format!(
+            r#"{{"status":"{status}","axial_strain_final":0.05,"peak_deviatoric_stress":1.1e6,"dem_steps":1234,"rve_updates":56,"newton_iterations":7,"increments":10,"wall_s":8.5,"localization_onset_axial_strain":0.029,"band_angle_deg":55.0}}"#
+        )
+    };
+    std::fs::write(dir.join("summary.json"), summary("completed")).unwrap();
+    let run = bvp::read_host_run(&dir).unwrap();
+    let m = &run.metrics;
+    assert_eq!(m["peak_q_kPa"], 1100.0);
+    assert_eq!(m["q_end_kPa"], 1100.0);
+    // Rows at 4.5 % and 5 % (ea ≥ 0.9 × 5 %): (1000 + 1100) / 2.
+    assert!(
+        (m["q_end_mean_kPa"] - 1050.0).abs() < 1e-9,
+        "{}",
+        m["q_end_mean_kPa"]
+    );
+    assert!((m["q_half_kPa"] - 600.0).abs() < 1e-9);
+    assert_eq!(m["onset_axial"], 0.029);
+    assert_eq!(
+        (run.dem_steps, run.rve_updates, run.newton_iterations),
+        (1234.0, 56.0, 7.0)
+    );
+    std::fs::write(dir.join("summary.json"), summary("stopped")).unwrap();
+    let e = bvp::read_host_run(&dir).unwrap_err();
+    assert!(e.contains("status stopped"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -4,10 +4,30 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// One variant of a preset: dotted keys of the scene and their TOML values.
+/// One variant of a preset: the preset (`None`: the level's base preset), then dotted keys of
+/// the scene and their TOML values.
 #[derive(Clone, Debug)]
 pub struct Variant {
+    pub preset: Option<&'static str>,
     pub overrides: Vec<(String, toml::Value)>,
+}
+
+/// Name of the run folder of a scene text and seed: an FNV-1a hash of the scene's physics
+/// (the parsed scene without its `[output]` table, which changes no result), so that a run made
+/// by hand from the same scene with other outputs can be put in its place for `--reuse`.
+pub fn run_name(text: &str, seed: u64) -> String {
+    let canonical = toml::from_str::<toml::Table>(text)
+        .map(|mut t| {
+            t.remove("output");
+            toml::to_string(&t).unwrap_or_default()
+        })
+        .unwrap_or_else(|_| text.to_string());
+    let mut h: u64 = 0xcbf29ce484222325;
+    for b in canonical.bytes() {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100000001b3);
+    }
+    format!("host_{h:016x}_s{seed}")
 }
 
 /// Set a dotted key (`solver.tolerance`) in a TOML table, creating tables on the way.
@@ -69,13 +89,18 @@ pub struct HostRun {
     pub status: String,
 }
 
-/// Run the host on a scene file into `out` and read its summary and curve.
-pub fn run_host(host: &Path, scene: &Path, out: &Path) -> Result<HostRun, String> {
-    let o = std::process::Command::new(host)
-        .arg(scene)
+/// Run the host on a scene file into `out` and read its summary and curve. `threads` > 0 sets
+/// the host's thread count (`GM_NUM_THREADS`; for parallel host runs).
+pub fn run_host(host: &Path, scene: &Path, out: &Path, threads: usize) -> Result<HostRun, String> {
+    let mut cmd = std::process::Command::new(host);
+    cmd.arg(scene)
         .arg("--out")
         .arg(out)
-        .args(["--quiet", "--json"])
+        .args(["--quiet", "--json"]);
+    if threads > 0 {
+        cmd.env("GM_NUM_THREADS", threads.to_string());
+    }
+    let o = cmd
         .output()
         .map_err(|e| format!("{}: {e}", host.display()))?;
     if !o.status.success() {
@@ -85,6 +110,11 @@ pub fn run_host(host: &Path, scene: &Path, out: &Path) -> Result<HostRun, String
             String::from_utf8_lossy(&o.stderr)
         ));
     }
+    read_host_run(out)
+}
+
+/// A completed host run's metrics, read from its folder (`summary.json`, `curve.csv`).
+pub fn read_host_run(out: &Path) -> Result<HostRun, String> {
     let text = std::fs::read_to_string(out.join("summary.json")).map_err(|e| e.to_string())?;
     let s: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
     let curve = read_curve(&out.join("curve.csv"))?;
@@ -131,7 +161,9 @@ pub fn interp(curve: &[(f64, f64, f64)], e: f64, c: impl Fn(&(f64, f64, f64)) ->
 }
 
 /// Metrics and cost of a host run: peak q, q at half and at the end of the loading (5 % for
-/// the `fast`-like presets), εv at the same strains, localization onset and band angle.
+/// the `fast`-like presets), the mean of q over the last tenth of the loading (4.5–5 %: the
+/// post-peak curves zig-zag from one increment to the next), εv at the same strains,
+/// localization onset and band angle.
 pub fn host_metrics(s: &serde_json::Value, curve: &[(f64, f64, f64)]) -> HostRun {
     let f = |k: &str| s.get(k).and_then(|v| v.as_f64()).unwrap_or(f64::NAN);
     let end = f("axial_strain_final");
@@ -141,6 +173,19 @@ pub fn host_metrics(s: &serde_json::Value, curve: &[(f64, f64, f64)]) -> HostRun
     m.insert(
         "q_end_kPa".into(),
         curve.last().map(|r| r.1).unwrap_or(f64::NAN) / 1e3,
+    );
+    let tail: Vec<f64> = curve
+        .iter()
+        .filter(|r| r.0 >= (0.9 - 1e-9) * end && r.1.is_finite())
+        .map(|r| r.1)
+        .collect();
+    m.insert(
+        "q_end_mean_kPa".into(),
+        if tail.is_empty() {
+            f64::NAN
+        } else {
+            tail.iter().sum::<f64>() / tail.len() as f64 / 1e3
+        },
     );
     m.insert("ev_half".into(), interp(curve, 0.5 * end, |r| r.2));
     m.insert(

@@ -8,7 +8,7 @@
 //!
 //! ```text
 //! cargo build --release --bins --examples
-//! target/release/examples/study [--scale small|full] [--levels element,sequence,bvp] [--seeds N] [--out DIR] [--only KNOB,..] [--quiet]
+//! target/release/examples/study [--scale small|full] [--levels element,sequence,bvp,paper] [--seeds N] [--out DIR] [--only KNOB,..] [--jobs N] [--reuse] [--quiet]
 //! ```
 //!
 //! Writes `runs.csv` (every run), `settings.csv` (every setting: cost, error per metric, front
@@ -41,7 +41,9 @@ struct Cli {
     /// `full` (the benchmark: 8 seeds, up to 4000 discs, the `fast` host preset; hours).
     #[arg(long, default_value = "small")]
     scale: String,
-    /// Levels to run, comma-separated: element, sequence, bvp.
+    /// Levels to run, comma-separated: element, sequence, bvp, paper (the presets `fast`,
+    /// `balanced` and `accurate` on the paper's problem against `accurate`: hours; not in the
+    /// default).
     #[arg(long, default_value = "element,sequence,bvp", value_delimiter = ',')]
     levels: Vec<String>,
     /// Packing seeds per setting (default: 4 small, 8 full).
@@ -59,6 +61,20 @@ struct Cli {
     /// The biaxial host binary (default: next to this example).
     #[arg(long)]
     host: Option<PathBuf>,
+    /// Host runs at once (bvp and paper levels; each gets cores/jobs threads). Their DEM steps,
+    /// iterations and curves do not depend on it; their wall times do.
+    #[arg(long, default_value_t = 1)]
+    jobs: usize,
+    /// Read a host run whose folder in `--out` already holds a completed `summary.json` instead
+    /// of running it again (resume an interrupted study; the folder name hashes the scene's
+    /// physics, not the library: use a new `--out` after changing the engine).
+    #[arg(long)]
+    reuse: bool,
+    /// Write the host runs' scene files and print, one per line, `<scene> <run folder>`, then
+    /// exit: run them elsewhere (`biaxial <scene> --out <run folder>`, other machines), then
+    /// the study with `--reuse`.
+    #[arg(long)]
+    plan: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -77,7 +93,7 @@ impl Setting {
         match self {
             Setting::Element(s) => format!("element {s:?}"),
             Setting::Sequence(s) => format!("sequence {s:?}"),
-            Setting::Host(v) => format!("host {:?}", v.overrides),
+            Setting::Host(v) => format!("host {:?} {:?}", v.preset, v.overrides),
         }
     }
 }
@@ -340,6 +356,7 @@ fn host_sweeps(full: bool) -> Vec<Sweep> {
                     (
                         l,
                         Setting::Host(bvp::Variant {
+                            preset: None,
                             overrides: o.into_iter().map(|(k, v)| (k.to_string(), v)).collect(),
                         }),
                     )
@@ -525,6 +542,32 @@ fn host_sweeps(full: bool) -> Vec<Sweep> {
     out
 }
 
+/// The presets on the paper's problem (240 RVEs of the 6 × 10 mesh, to 5 %), each against
+/// `accurate` over the same packing seeds: the error of `fast` and `balanced` and the
+/// reference's own seed-to-seed scatter (docs/results/study.md, "The presets over seeds").
+fn paper_sweeps() -> Vec<Sweep> {
+    let values = ["fast", "balanced", "accurate"]
+        .iter()
+        .map(|&p| {
+            (
+                p.to_string(),
+                Setting::Host(bvp::Variant {
+                    preset: Some(p),
+                    overrides: Vec::new(),
+                }),
+            )
+        })
+        .collect();
+    vec![Sweep {
+        level: "paper",
+        knob: "presets".into(),
+        values,
+        reference: 2,
+        seeds: 0,
+        headline: vec!["peak_q_kPa", "q_end_kPa", "q_end_mean_kPa"],
+    }]
+}
+
 /// Everything measured for one (setting, seed).
 #[derive(Clone, Debug, Default)]
 struct Outcome {
@@ -552,7 +595,9 @@ fn load1() -> f64 {
 struct Runner {
     out: PathBuf,
     host: PathBuf,
-    host_base_text: Option<String>,
+    /// Preset texts of the host levels: the bvp level's base (key `""`) and the paper level's.
+    preset_texts: HashMap<&'static str, String>,
+    reuse: bool,
     packings: HashMap<String, (grainmat::dem::Assembly, u64)>,
     sequence: SequenceOptions,
     element_strain: f64,
@@ -626,56 +671,86 @@ impl Runner {
                     Err(e) => failed(e.to_string()),
                 }
             }
-            Setting::Host(v) => {
-                let base = self.host_base_text.clone().unwrap_or_default();
-                let text = match bvp::variant_scene(&base, v, seed) {
-                    Ok(t) => t,
-                    Err(e) => return failed(e),
-                };
-                let name = format!("host_{:016x}_s{seed}", fxhash(&text));
-                let scene = self.out.join("scenes").join(format!("{name}.toml"));
-                if let Err(e) = std::fs::write(&scene, &text) {
-                    return failed(e.to_string());
-                }
-                let dir = self.out.join("host").join(&name);
-                match bvp::run_host(&self.host, &scene, &dir) {
-                    Ok(h) => {
-                        let discs = toml::from_str::<toml::Table>(&text)
-                            .ok()
-                            .and_then(|t| {
-                                t["material"]["law"]["rve"]["particles"]["count"].as_integer()
-                            })
-                            .unwrap_or(0) as usize;
-                        let metrics = h.metrics;
-                        Outcome {
-                            metrics,
-                            discs,
-                            dem_steps: h.dem_steps,
-                            disc_steps: h.dem_steps * discs as f64,
-                            rve_updates: h.rve_updates,
-                            newton_iterations: h.newton_iterations,
-                            packing_steps: 0.0,
-                            wall_s: h.wall_s,
-                            load1: load,
-                            extra: BTreeMap::from([("increments".to_string(), h.increments)]),
-                            error: None,
-                        }
-                    }
-                    Err(e) => failed(e),
-                }
-            }
+            Setting::Host(v) => host_outcome(
+                &self.out,
+                &self.host,
+                &self.preset_texts,
+                v,
+                seed,
+                self.reuse,
+                0,
+            ),
         }
     }
 }
 
-/// FNV-1a hash (names of generated scene files).
-fn fxhash(s: &str) -> u64 {
-    let mut h: u64 = 0xcbf29ce484222325;
-    for b in s.bytes() {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x100000001b3);
+/// Write the scene file of a host run; its path and the run's folder (named by the scene's
+/// physics and seed, [`bvp::run_name`]).
+fn host_scene(
+    out: &std::path::Path,
+    preset_texts: &HashMap<&'static str, String>,
+    v: &bvp::Variant,
+    seed: u64,
+) -> Result<(PathBuf, PathBuf), String> {
+    let base = preset_texts
+        .get(v.preset.unwrap_or(""))
+        .cloned()
+        .unwrap_or_default();
+    let text = bvp::variant_scene(&base, v, seed)?;
+    let name = bvp::run_name(&text, seed);
+    let scene = out.join("scenes").join(format!("{name}.toml"));
+    std::fs::write(&scene, &text).map_err(|e| format!("{}: {e}", scene.display()))?;
+    Ok((scene, out.join("host").join(name)))
+}
+
+/// One host run (or, with `reuse`, the completed run already in its folder) as an outcome.
+fn host_outcome(
+    out: &std::path::Path,
+    host: &std::path::Path,
+    preset_texts: &HashMap<&'static str, String>,
+    v: &bvp::Variant,
+    seed: u64,
+    reuse: bool,
+    threads: usize,
+) -> Outcome {
+    let load = load1();
+    let failed = |e: String| Outcome {
+        error: Some(e),
+        load1: load,
+        ..Outcome::default()
+    };
+    let (scene, dir) = match host_scene(out, preset_texts, v, seed) {
+        Ok(p) => p,
+        Err(e) => return failed(e),
+    };
+    let text = std::fs::read_to_string(&scene).unwrap_or_default();
+    let done = reuse.then(|| bvp::read_host_run(&dir).ok()).flatten();
+    let run = match done {
+        Some(h) => Ok(h),
+        None => bvp::run_host(host, &scene, &dir, threads),
+    };
+    match run {
+        Ok(h) => {
+            let discs = toml::from_str::<toml::Table>(&text)
+                .ok()
+                .and_then(|t| t["material"]["law"]["rve"]["particles"]["count"].as_integer())
+                .unwrap_or(0) as usize;
+            Outcome {
+                metrics: h.metrics,
+                discs,
+                dem_steps: h.dem_steps,
+                disc_steps: h.dem_steps * discs as f64,
+                rve_updates: h.rve_updates,
+                newton_iterations: h.newton_iterations,
+                packing_steps: 0.0,
+                wall_s: h.wall_s,
+                load1: load,
+                extra: BTreeMap::from([("increments".to_string(), h.increments)]),
+                error: None,
+            }
+        }
+        Err(e) => failed(e),
     }
-    h
 }
 
 /// One setting's aggregate.
@@ -728,8 +803,9 @@ fn main() {
             "element" => plan.sweeps.extend(element_sweeps(full)),
             "sequence" => plan.sweeps.extend(sequence_sweeps(full)),
             "bvp" => plan.sweeps.extend(host_sweeps(full)),
+            "paper" => plan.sweeps.extend(paper_sweeps()),
             other => {
-                eprintln!("error: unknown level '{other}' (element, sequence, bvp)");
+                eprintln!("error: unknown level '{other}' (element, sequence, bvp, paper)");
                 std::process::exit(2);
             }
         }
@@ -739,7 +815,7 @@ fn main() {
     }
     let bvp_seeds = cli.bvp_seeds.unwrap_or(if full { 4 } else { 3 });
     for s in &mut plan.sweeps {
-        s.seeds = if s.level == "bvp" {
+        s.seeds = if s.level == "bvp" || s.level == "paper" {
             bvp_seeds
         } else {
             plan.seeds
@@ -749,24 +825,44 @@ fn main() {
         std::fs::create_dir_all(cli.out.join(d)).expect("output folder");
     }
     let host = cli.host.clone().unwrap_or_else(bvp::default_host);
-    let host_base_text = if plan.sweeps.iter().any(|s| s.level == "bvp") {
-        match bvp::preset_text(&host, plan.host_base) {
-            Ok(t) => Some(t),
+    let mut wanted: Vec<(&'static str, &'static str)> = Vec::new();
+    if plan.sweeps.iter().any(|s| s.level == "bvp") {
+        wanted.push(("", plan.host_base));
+    }
+    for s in plan.sweeps.iter().filter(|s| s.level == "paper") {
+        for (_, v) in &s.values {
+            if let Setting::Host(bvp::Variant {
+                preset: Some(p), ..
+            }) = v
+            {
+                wanted.push((p, p));
+            }
+        }
+    }
+    let mut preset_texts = HashMap::new();
+    for (key, name) in wanted {
+        match bvp::preset_text(&host, name) {
+            Ok(t) => {
+                preset_texts.insert(key, t);
+            }
             Err(e) => {
                 eprintln!(
-                    "error: the bvp level needs the host ({}): {e}",
+                    "error: the host levels need the host ({}): {e}",
                     host.display()
                 );
                 std::process::exit(2);
             }
         }
-    } else {
-        None
-    };
+    }
+    if cli.jobs == 0 {
+        eprintln!("error: --jobs must be at least 1");
+        std::process::exit(2);
+    }
     let mut runner = Runner {
         out: cli.out.clone(),
         host,
-        host_base_text,
+        preset_texts,
+        reuse: cli.reuse,
         packings: HashMap::new(),
         sequence: plan.sequence.clone(),
         element_strain: plan.element_strain,
@@ -783,6 +879,20 @@ fn main() {
                 }
             }
         }
+    }
+    if cli.plan {
+        for (_, setting, seed) in &order {
+            if let Setting::Host(v) = setting {
+                match host_scene(&runner.out, &runner.preset_texts, v, *seed) {
+                    Ok((scene, dir)) => println!("{} {}", scene.display(), dir.display()),
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        std::process::exit(1);
+                    }
+                }
+            }
+        }
+        return;
     }
     // Lever measurements: the sequence level's base setting, every seed.
     let lever_base = plan.sweeps.iter().any(|s| s.level == "sequence").then(|| {
@@ -808,7 +918,46 @@ fn main() {
     let t_start = std::time::Instant::now();
     let load_start = load1();
     let mut results: HashMap<String, Outcome> = HashMap::new();
+    if cli.jobs > 1 {
+        // Host runs in parallel processes first (cores shared among them).
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = (cores / cli.jobs).max(1);
+        let hosts: Vec<&(String, Setting, u64)> = order
+            .iter()
+            .filter(|(_, s, _)| matches!(s, Setting::Host(_)))
+            .collect();
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let done = std::sync::Mutex::new(Vec::new());
+        std::thread::scope(|sc| {
+            for _ in 0..cli.jobs.min(hosts.len()) {
+                sc.spawn(|| loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some((k, Setting::Host(v), seed)) = hosts.get(i).copied() else {
+                        break;
+                    };
+                    let o = host_outcome(
+                        &runner.out,
+                        &runner.host,
+                        &runner.preset_texts,
+                        v,
+                        *seed,
+                        runner.reuse,
+                        threads,
+                    );
+                    if let Some(e) = &o.error {
+                        bar.println(format!("run failed: {} seed {seed}: {e}", short(k)));
+                    }
+                    bar.inc(1);
+                    done.lock().expect("results").push((k.clone(), o));
+                });
+            }
+        });
+        results.extend(done.into_inner().expect("results"));
+    }
     for (k, setting, seed) in &order {
+        if results.contains_key(k) {
+            continue;
+        }
         bar.set_message(format!("{} seed {seed}", short(k)));
         let o = runner.run(setting, *seed, false);
         if let Some(e) = &o.error {
