@@ -309,10 +309,10 @@ fn gather_pair(
     slot.wsum[l] = wr[i] + wr[j];
 }
 
-/// Store (without `SCATTER`) or scatter the forces `f` of group `g` in pair order, and add
-/// its terms to the stress sum `acc` (with `WITH_STRESS`).
+/// Store (without `SCATTER`, or with `STORE`) and/or scatter the forces `f` of group `g` in
+/// pair order, and add its terms to the stress sum `acc` (with `WITH_STRESS`).
 #[inline(always)]
-fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
+fn emit<const WITH_STRESS: bool, const SCATTER: bool, const STORE: bool>(
     g: usize,
     f: &Aligned<[[f64; 4]; LANES]>,
     ring: &[Group; RING],
@@ -326,7 +326,7 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
     let f = &f.0;
     let base = g * LANES;
     let p = &q.grp[g];
-    if !SCATTER {
+    if !SCATTER || STORE {
         let out: &mut [PairForce; LANES] = (&mut out[base..base + LANES]).try_into().unwrap();
         for (o, f) in out.iter_mut().zip(f) {
             *o = PairForce::from_lanes(*f);
@@ -360,8 +360,9 @@ fn emit<const WITH_STRESS: bool, const SCATTER: bool>(
 const NEG_XY: [u64; 4] = [1 << 63, 1 << 63, 0, 0];
 
 /// Evaluate forces of the pairs `q` (a chunk of the working list), updating their tangential
-/// history `hist` (one entry per lane) in place and (without `SCATTER`) writing every lane's
-/// forces to `out`.
+/// history `hist` (one entry per lane) in place and (without `SCATTER`, or with `STORE`)
+/// writing every lane's forces to `out` (what a read-out of the new state visits instead of
+/// recomputing the geometry: `Assembly::step_and_read`).
 /// Returns `Σ f_i ⊗ d` (N·m; xx, xy, yx, yy) when `WITH_STRESS`, else zeros.
 ///
 /// Pairs go in groups of `LANES` from the start of the chunk; each pair gets the same IEEE
@@ -380,7 +381,7 @@ const NEG_XY: [u64; 4] = [1 << 63, 1 << 63, 0, 0];
     "x86_64+avx512f+avx512vl+avx512dq+avx512bw+avx512cd+avx2+bmi1+bmi2+lzcnt+popcnt",
     "x86_64+avx2"
 ))]
-pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
+pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool, const STORE: bool>(
     k: &Kinematics<'_>,
     q: PairChunk<'_>,
     hist: &mut [f64],
@@ -405,7 +406,7 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
     let neg_xy = std::hint::black_box(NEG_XY);
     let mut acc = [0.0f64; 4];
     let groups = q.grp.len();
-    assert!(hist.len() == groups * LANES && (SCATTER || out.len() == hist.len()));
+    assert!(hist.len() == groups * LANES && ((SCATTER && !STORE) || out.len() == hist.len()));
     // Ring of gathered groups: group `g` sits in `ring[g % RING]`.
     let mut ring = [Group {
         rel: [[0.0; 4]; LANES],
@@ -425,12 +426,22 @@ pub fn evaluate_chunk<const WITH_STRESS: bool, const SCATTER: bool>(
             gather_group(&mut ring, g + AHEAD, hot, wr, shifts, q);
         }
         if g > 0 {
-            emit::<WITH_STRESS, SCATTER>(g - 1, &prev, &ring, q, out, disc, mask, neg_xy, &mut acc);
+            emit::<WITH_STRESS, SCATTER, STORE>(
+                g - 1,
+                &prev,
+                &ring,
+                q,
+                out,
+                disc,
+                mask,
+                neg_xy,
+                &mut acc,
+            );
         }
         prev = Aligned(f);
     }
     if groups > 0 {
-        emit::<WITH_STRESS, SCATTER>(
+        emit::<WITH_STRESS, SCATTER, STORE>(
             groups - 1,
             &prev,
             &ring,

@@ -18,13 +18,14 @@
 //! Signs: tension positive; the state variables `p`, `eps_v` are compression positive.
 
 use super::{check_increment, MaterialPoint, Model, Response, TangentKind};
+use crate::dem::assembly::Readout;
 use crate::dem::Assembly;
 use crate::error::{ErrorKind, GmError, GmResult};
 use crate::math::{deviatoric_strain, volumetric_strain, Voigt, Voigt33};
-use crate::rve::driver::strain_update;
+use crate::rve::driver::strain_update_with;
 use crate::rve::homogenize::{
     elastic_tangent, homogenize, homogenize_known_unbalanced, stress_summary,
-    stress_summary_and_tangent, Homogenized, StressSummary,
+    summary_and_tangent_of, Homogenized, StressSummary,
 };
 use crate::rve::{generate, RveScene, UpdateSpec};
 use serde::{Deserialize, Serialize};
@@ -304,27 +305,21 @@ impl DemPoint {
     /// Update with an explicit tangent kind.
     pub fn update_kind(&mut self, dstrain: &Voigt, kind: TangentKind) -> GmResult<Response> {
         check_increment(dstrain, self.spec.max_increment)?;
-        // The stress and contact count of the new state, and (with the elastic tangent asked
-        // for) Eq. 9, in one pass over the contacts; the rest of the homogenization waits
+        // The stress and contact count of the new state, and (with the elastic or secant
+        // tangent asked for) Eq. 9, in one visit of its contacts from the last step's own
+        // force evaluation (no pass over the geometry); the rest of the homogenization waits
         // until the state is read (`DemState::homog`).
-        let updated = |trial: &mut DemState, unbalanced: f64, kind: TangentKind| {
-            if kind == TangentKind::Elastic {
-                let (summary, d9) = stress_summary_and_tangent(&trial.assembly);
-                trial.updated(summary, unbalanced);
-                Some(d9)
-            } else {
-                trial.updated(stress_summary(&trial.assembly), unbalanced);
-                None
-            }
-        };
+        let eq9_wanted = matches!(kind, TangentKind::Elastic | TangentKind::Secant);
+        let read = |r: &Readout<'_>| summary_and_tangent_of(r, eq9_wanted);
         let (trial, increment, unbalanced, eq9) = match self.start(dstrain) {
             Start::Cold => {
                 let mut trial = self.states.committed.clone();
-                let out = strain_update(&mut trial.assembly, dstrain, 0.0, &self.spec)?;
+                let (out, (summary, eq9)) =
+                    strain_update_with(&mut trial.assembly, dstrain, 0.0, &self.spec, read)?;
                 for k in 0..3 {
                     trial.strain[k] += dstrain[k];
                 }
-                let eq9 = updated(&mut trial, out.unbalanced, kind);
+                trial.updated(summary, out.unbalanced);
                 (trial, *dstrain, out.unbalanced, eq9)
             }
             Start::Warm(diff) => {
@@ -334,12 +329,13 @@ impl DemPoint {
                     .as_ref()
                     .expect("start() checked the trial");
                 let mut trial = prev.clone();
-                let out = strain_update(&mut trial.assembly, &diff, 0.0, &self.spec)?;
+                let (out, (summary, eq9)) =
+                    strain_update_with(&mut trial.assembly, &diff, 0.0, &self.spec, read)?;
                 let c = &self.states.committed;
                 for k in 0..3 {
                     trial.strain[k] = c.strain[k] + dstrain[k];
                 }
-                let eq9 = updated(&mut trial, out.unbalanced, kind);
+                trial.updated(summary, out.unbalanced);
                 // `dem_steps` (assembly steps − steps0) of a trial is the committed count plus
                 // the steps of the update that made it: the earlier links of a warm chain were
                 // counted by the updates that made them.
@@ -369,7 +365,10 @@ impl DemPoint {
         }
         let tangent = match kind {
             TangentKind::Elastic => eq9.unwrap_or_else(|| elastic_tangent(&trial.assembly)),
-            TangentKind::Secant => self.secant(&trial, dstrain),
+            TangentKind::Secant => {
+                let d9 = eq9.unwrap_or_else(|| elastic_tangent(&trial.assembly));
+                self.secant(&trial, dstrain, d9)
+            }
             TangentKind::Consistent => self.perturbed_tangent(&trial)?,
         };
         let gmax = dstrain.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -397,8 +396,7 @@ impl DemPoint {
 
     /// Eq. 9 scaled so that it reproduces the work of the increment: `s·D9` with
     /// `s = (Δσ·Δε)/(Δε·D9·Δε)` clamped to [0.01, 1]; Eq. 9 itself for a zero increment.
-    fn secant(&self, trial: &DemState, dstrain: &Voigt) -> Voigt33 {
-        let d9 = elastic_tangent(&trial.assembly);
+    fn secant(&self, trial: &DemState, dstrain: &Voigt, d9: Voigt33) -> Voigt33 {
         let ds: Vec<f64> = (0..3)
             .map(|k| trial.summary.stress[k] - self.states.committed.summary.stress[k])
             .collect();
@@ -421,8 +419,10 @@ impl DemPoint {
             let mut a = trial.assembly.clone();
             let mut de = [0.0; 3];
             de[k] = h;
-            strain_update(&mut a, &de, 0.0, &self.spec)?;
-            let s = a.stress();
+            let (_, (s, _)) = strain_update_with(&mut a, &de, 0.0, &self.spec, |r| {
+                summary_and_tangent_of(r, false)
+            })?;
+            let s = s.stress;
             for i in 0..3 {
                 d[i][k] = (s[i] - trial.summary.stress[i]) / h;
             }
@@ -544,5 +544,63 @@ impl Model for DemRve {
     }
     fn threads(&self) -> usize {
         self.threads
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dem::assembly::geometry_passes;
+
+    /// An update reads its new state (stress, contact count, Eq. 9) from its last DEM step
+    /// and checks the relaxation the same way: cold, warm, with each tangent kind and the
+    /// consistent tangent's perturbations, it runs no read-out pass over the geometry of the
+    /// Verlet pairs. The stress is the state's: bitwise `Assembly::stress` of its positions.
+    #[test]
+    fn updates_run_no_pass_over_the_geometry() {
+        let mut rve = RveScene::default();
+        rve.particles.count = 150;
+        rve.update.warm_start = 0.5;
+        let params = DemRveParams {
+            points: PointMode::Identical,
+            packing_file: None,
+            own_packing: Vec::new(),
+            consistent_perturbation: 1e-4,
+            rve,
+        };
+        let model = DemRve::new(params, TangentKind::Elastic, 1).unwrap();
+        let a = model.template.clone().unwrap();
+        let steps0 = a.steps;
+        let mut p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for kind in [
+            TangentKind::Elastic,
+            TangentKind::Secant,
+            TangentKind::Consistent,
+        ] {
+            // cold, then two warm iterations of the same increment
+            for (k, de) in [[0.0, -1e-3, 0.0], [1e-4, -1e-3, 0.0], [1.5e-4, -1e-3, 1e-5]]
+                .into_iter()
+                .enumerate()
+            {
+                assert_eq!(matches!(p.start(&de), Start::Warm(_)), k > 0);
+                let before = geometry_passes();
+                let r = p.update_kind(&de, kind).unwrap();
+                assert_eq!(geometry_passes(), before, "{kind:?} {de:?}");
+                let s = p.latest();
+                assert_eq!(bits(&r.stress), bits(&s.assembly.stress()));
+                assert_eq!(s.summary.contacts, s.assembly.contact_count());
+                if kind == TangentKind::Elastic {
+                    let t = elastic_tangent(&s.assembly);
+                    assert_eq!(r.tangent.map(|x| bits(&x)), t.map(|x| bits(&x)));
+                }
+            }
+            p.commit();
+            // a saved and loaded state has the same stress
+            let payload = p.save_payload().unwrap();
+            let loaded = model.load_point(&payload).unwrap();
+            assert_eq!(bits(&loaded.stress()), bits(&p.stress()));
+            assert_eq!(bits(&p.stress()), bits(&p.latest().assembly.stress()));
+        }
     }
 }

@@ -6,8 +6,9 @@
 //! small-strain displacement gradient `G = [[Δεxx, Δγ/2 − Δω], [Δγ/2 + Δω, Δεyy]]` linearly
 //! over `n` steps: `H_k = (I + (k/n) G) H_0`.
 
-use super::homogenize::{elastic_tangent, unbalanced_ratio};
+use super::homogenize::{elastic_tangent, unbalanced_ratio_of};
 use super::scene::UpdateSpec;
+use crate::dem::assembly::Readout;
 use crate::dem::Assembly;
 use crate::error::GmResult;
 use crate::math::{Mat2, Voigt, Voigt33};
@@ -59,38 +60,91 @@ pub fn strain_update(
     spin: f64,
     spec: &UpdateSpec,
 ) -> GmResult<UpdateOutcome> {
+    strain_update_with(a, dstrain, spin, spec, |_| ()).map(|(out, ())| out)
+}
+
+/// [`strain_update`], and `read` the final state (stress, tangent, …) from the step that made
+/// it (a [`Readout`] of [`Assembly::step_and_read`]: no pass over the geometry; by passes when
+/// the update took no step). Returns the outcome and what `read` returned.
+///
+/// What the update computes besides its DEM steps (docs/engine.md, "What an update
+/// computes"): the unbalanced-force ratio after the last deformation step and after every 20
+/// relaxation steps, each from the last step's own force evaluation, then `read` once, from
+/// the same evaluation as the last ratio. Every value is bitwise the one the passes over the
+/// contacts give ([`super::homogenize::unbalanced_ratio`], [`super::homogenize::stress_summary`],
+/// …), so the relaxation stops where it did with them.
+pub fn strain_update_with<R>(
+    a: &mut Assembly,
+    dstrain: &Voigt,
+    spin: f64,
+    spec: &UpdateSpec,
+    read: impl FnOnce(&Readout<'_>) -> R,
+) -> GmResult<(UpdateOutcome, R)> {
     let g = displacement_gradient(dstrain, spin);
     let gmax = g.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     let n = deform_step_count(gmax, spec.max_strain_per_step);
     let h0 = a.cell.h;
     let gh = g * h0;
-    for k in 1..=n {
-        let h = h0 + gh * (k as f64 / n as f64);
-        a.step(&h)?;
+    let cell_at = |k: u64| h0 + gh * (k as f64 / n as f64);
+    for k in 1..n {
+        a.step(&cell_at(k))?;
     }
-    let (relax_steps, unbalanced) = relax(a, spec.relax_max_steps, spec.unbalanced_tolerance)?;
-    Ok(UpdateOutcome {
-        deform_steps: n,
-        relax_steps,
-        unbalanced,
-    })
+    let last = (n > 0).then(|| cell_at(n));
+    let (relax_steps, unbalanced, r) = settle(
+        a,
+        last,
+        spec.relax_max_steps,
+        spec.unbalanced_tolerance,
+        read,
+    )?;
+    Ok((
+        UpdateOutcome {
+            deform_steps: n,
+            relax_steps,
+            unbalanced,
+        },
+        r,
+    ))
 }
 
 /// Relax at fixed cell until the unbalanced-force ratio is below `tolerance` (checked every
 /// 20 steps) or `max_steps` steps. Returns the steps taken and the final ratio.
 pub fn relax(a: &mut Assembly, max_steps: u64, tolerance: f64) -> GmResult<(u64, f64)> {
-    let h = a.cell.h;
+    settle(a, None, max_steps, tolerance, |_| ()).map(|(taken, ub, ())| (taken, ub))
+}
+
+/// Take the step to the cell `first` (if any), then relax at fixed cell until the
+/// unbalanced-force ratio is below `tolerance` (checked after `first`, or at the start
+/// without it, then every 20 steps) or `max_steps` relaxation steps; `read` the final state.
+/// Each ratio comes from the force evaluation of the step before it ([`unbalanced_ratio_of`]).
+/// Returns the relaxation steps, the final ratio and what `read` returned.
+fn settle<R>(
+    a: &mut Assembly,
+    first: Option<Mat2>,
+    max_steps: u64,
+    tolerance: f64,
+    read: impl FnOnce(&Readout<'_>) -> R,
+) -> GmResult<(u64, f64, R)> {
     let mut taken = 0;
-    let mut ub = unbalanced_ratio(a);
-    while ub > tolerance && taken < max_steps {
+    let mut next = first;
+    loop {
+        let state = match next {
+            Some(h) => a.step_and_read(&h)?,
+            None => a.readout(),
+        };
+        let ub = unbalanced_ratio_of(&state);
+        if !(ub > tolerance && taken < max_steps) {
+            let r = read(&state);
+            return Ok((taken, ub, r));
+        }
+        let h = a.cell.h;
         let chunk = 20.min(max_steps - taken);
-        for _ in 0..chunk {
+        for _ in 1..chunk {
             a.step(&h)?;
         }
+        next = Some(h);
         taken += chunk;
-        ub = unbalanced_ratio(a);
     }
-    Ok((taken, ub))
 }
 
 /// Control of one Voigt component during a mixed-control step.
@@ -157,6 +211,92 @@ impl Servo {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dem::assembly::geometry_passes;
+    use crate::rve::homogenize::{
+        elastic_tangent, stress_summary, summary_and_tangent_of, unbalanced_ratio,
+    };
+
+    fn rve() -> Assembly {
+        let mut scene = crate::rve::RveScene::default();
+        scene.particles.count = 150;
+        crate::rve::generate(&scene, &mut |_, _| {}).unwrap().0
+    }
+
+    /// The relaxation checks the ratio from the steps' own evaluations; replayed with the
+    /// pass over the geometry (`unbalanced_ratio`) every 20 steps, it is above the tolerance
+    /// at every earlier check and bitwise the returned one at the check where it stopped.
+    #[test]
+    fn relaxation_stops_at_the_first_check_below_the_tolerance() {
+        // A fast deformation, not relaxed: far from equilibrium.
+        let spec = UpdateSpec {
+            relax_max_steps: 0,
+            max_strain_per_step: 2e-4,
+            ..UpdateSpec::default()
+        };
+        let mut a = rve();
+        strain_update(&mut a, &[0.0, -2e-3, 1e-3], 0.0, &spec).unwrap();
+        let start = a.clone();
+        let tol = 0.01;
+        assert!(
+            unbalanced_ratio(&a) > tol,
+            "nothing to relax: {}",
+            unbalanced_ratio(&a)
+        );
+        let passes = geometry_passes();
+        let (taken, ub) = relax(&mut a, 4000, tol).unwrap();
+        // One pass: the ratio before the first step (no step has evaluated this state).
+        assert_eq!(geometry_passes(), passes + 1);
+        assert!(
+            ub <= tol && taken < 4000,
+            "did not relax: {taken} steps, {ub}"
+        );
+        assert!(taken >= 60 && taken % 20 == 0, "{taken} steps");
+        let mut b = start;
+        let h = b.cell.h;
+        for done in (20..=taken).step_by(20) {
+            for _ in 0..20 {
+                b.step(&h).unwrap();
+            }
+            let u = unbalanced_ratio(&b);
+            if done < taken {
+                assert!(u > tol, "{done} steps: {u} already below {tol}");
+            } else {
+                assert_eq!(u.to_bits(), ub.to_bits());
+            }
+        }
+        assert_eq!(b.particles.x, a.particles.x);
+        // A budget that ends before the tolerance: every step is taken.
+        let mut c = rve();
+        strain_update(&mut c, &[0.0, -2e-3, 1e-3], 0.0, &spec).unwrap();
+        let (taken, ub) = relax(&mut c, 45, tol).unwrap();
+        assert_eq!(taken, 45);
+        assert!(ub > tol);
+        assert_eq!(ub.to_bits(), unbalanced_ratio(&c).to_bits());
+    }
+
+    /// What an update reads of its final state comes from its last step with no pass over
+    /// the geometry, bitwise the passes' values; an update without a step reads by passes.
+    #[test]
+    fn update_reads_its_final_state_from_its_last_step() {
+        let spec = UpdateSpec::default();
+        let mut a = rve();
+        for de in [[0.0, -1e-3, 0.0], [3e-4, -2e-4, 5e-4], [0.0, 0.0, 0.0]] {
+            let passes = geometry_passes();
+            let (out, (from_step, (s, d9))) = strain_update_with(&mut a, &de, 0.0, &spec, |r| {
+                (r.from_step(), summary_and_tangent_of(r, true))
+            })
+            .unwrap();
+            let steps = out.deform_steps + out.relax_steps;
+            assert_eq!(from_step, steps > 0);
+            let expected = if steps == 0 { 2 } else { 0 };
+            assert_eq!(geometry_passes() - passes, expected, "{de:?}: {out:?}");
+            assert_eq!(s, stress_summary(&a));
+            let t = elastic_tangent(&a);
+            let bits = |d: &Voigt33| d.map(|r| r.map(f64::to_bits));
+            assert_eq!(bits(&d9.unwrap()), bits(&t));
+            assert_eq!(out.unbalanced.to_bits(), unbalanced_ratio(&a).to_bits());
+        }
+    }
 
     #[test]
     fn step_count_ignores_last_bit_changes_of_round_increments() {

@@ -3,7 +3,7 @@
 //!
 //! Signs: stress tension positive; `p` compression positive.
 
-use crate::dem::assembly::ContactView;
+use crate::dem::assembly::{ContactView, Readout};
 use crate::dem::Assembly;
 use crate::math::{deviatoric_stress, mean_stress, Voigt, Voigt33};
 use serde::{Deserialize, Serialize};
@@ -111,13 +111,27 @@ pub fn stress_summary(a: &Assembly) -> StressSummary {
 /// [`stress_summary`] and [`elastic_tangent`] in one pass over the contacts, each bitwise the
 /// separate function's.
 pub fn stress_summary_and_tangent(a: &Assembly) -> (StressSummary, Voigt33) {
+    let (s, d) = summary_and_tangent_of(&a.readout(), true);
+    (s, d.expect("asked for"))
+}
+
+/// [`stress_summary`] (and with `tangent` [`elastic_tangent`]) of the state `r` reads, in one
+/// visit of its contacts: bitwise the separate functions' (from the step's stored forces when
+/// `r` comes from [`Assembly::step_and_read`], with no pass over the geometry).
+pub fn summary_and_tangent_of(r: &Readout<'_>, tangent: bool) -> (StressSummary, Option<Voigt33>) {
+    let a = r.assembly();
     let mut sum = LoveSum::default();
-    let mut eq9 = Eq9Sum::new(a);
-    a.for_each_contact(|c| {
-        sum.add(c);
-        eq9.add(c);
-    });
-    (sum.summary(a), eq9.finish(a))
+    if tangent {
+        let mut eq9 = Eq9Sum::new(a);
+        r.for_each_contact(|c| {
+            sum.add(c);
+            eq9.add(c);
+        });
+        (sum.summary(a), Some(eq9.finish(a)))
+    } else {
+        r.for_each_contact(|c| sum.add(c));
+        (sum.summary(a), None)
+    }
 }
 
 /// Net contact force and torque on every disc, bitwise [`Assembly::net_forces`], accumulated
@@ -331,6 +345,25 @@ pub fn unbalanced_ratio(a: &Assembly) -> f64 {
     }
     let mean_net = net.mean_net(a);
     mean_net / (fsum / nc as f64)
+}
+
+/// [`unbalanced_ratio`] of the state `r` reads: bitwise the same value; from the step's own
+/// evaluation when `r` comes from [`Assembly::step_and_read`] (the contact forces it stored and
+/// the disc sums of its scatter, no pass over the geometry), else [`unbalanced_ratio`] itself.
+pub fn unbalanced_ratio_of(r: &Readout<'_>) -> f64 {
+    if !r.from_step() {
+        return unbalanced_ratio(r.assembly());
+    }
+    let mut fsum = 0.0;
+    let mut nc = 0usize;
+    r.for_each_contact(|c| {
+        fsum += (c.fn_ * c.fn_ + c.ft * c.ft).sqrt();
+        nc += 1;
+    });
+    if nc == 0 {
+        return 0.0;
+    }
+    r.mean_net_force() / (fsum / nc as f64)
 }
 
 /// The homogenized elastic tangent of Eq. 9 under the uniform-strain assumption, as the 3×3

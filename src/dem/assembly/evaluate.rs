@@ -16,11 +16,17 @@ impl Assembly {
         // The discs may have been moved from outside the step: refill the working list.
         self.refresh_work_list();
         pack_hot(&self.particles, &mut self.scratch.hot, &mut self.scratch.wr);
-        self.evaluate::<true>(dt_hist)
+        self.evaluate::<true, false>(dt_hist)
     }
 
-    /// Evaluate forces from the packed copy `hot`, which must match the disc arrays.
-    pub(super) fn evaluate<const WITH_STRESS: bool>(&mut self, dt_hist: f64) -> [f64; 4] {
+    /// Evaluate forces from the packed copy `hot`, which must match the disc arrays. With
+    /// `STORE` (or on the parallel path) every working lane's forces are left in
+    /// `scratch.par_forces` for a read-out of the new state ([`super::Readout`]); the physics
+    /// kernel ignores `STORE` (its read-outs recompute the geometry).
+    pub(super) fn evaluate<const WITH_STRESS: bool, const STORE: bool>(
+        &mut self,
+        dt_hist: f64,
+    ) -> [f64; 4] {
         // The optional physics: chosen here, once per evaluation.
         if !self.act.ph.is_empty() {
             return self.evaluate_physics::<WITH_STRESS>(dt_hist);
@@ -44,9 +50,10 @@ impl Assembly {
                 .disc_sums
                 .resize(padded_len(n), DiscSum::default());
         }
-        // Only the parallel path writes the pair forces (for its gather); it overwrites every
-        // entry, so the array is only resized (not cleared every step).
-        if parallel {
+        // Only the parallel path (for its gather) and a storing evaluation write the pair
+        // forces; they overwrite every entry, so the array is only resized (not cleared every
+        // step).
+        if parallel || STORE {
             self.scratch
                 .par_forces
                 .resize(self.act.hist.len(), PairForce::default());
@@ -64,7 +71,7 @@ impl Assembly {
             let work = split_chunks(&mut self.act, &mut self.scratch.par_forces);
             let chunks: Vec<[f64; 4]> = work
                 .into_par_iter()
-                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false>(&k, q, h, o, &mut []))
+                .map(|(q, h, o)| evaluate_chunk::<WITH_STRESS, false, false>(&k, q, h, o, &mut []))
                 .collect();
             let (forces, adj_start, adj) =
                 (&self.scratch.par_forces, &self.act.adj_start, &self.act.adj);
@@ -77,13 +84,19 @@ impl Assembly {
             // One pass: pair forces and their scatter into the disc sums, chunk by chunk (no
             // per-step allocation; the stress adds up the chunks in the same order).
             let (w, disc) = (&mut self.act, &mut self.scratch.disc_sums);
+            let forces = &mut self.scratch.par_forces;
             let mut start = 0;
             for &end in &w.chunk_ends {
                 let q = PairChunk {
                     grp: &w.grp[start / LANES..end / LANES],
                 };
                 let h = &mut w.hist[start..end];
-                add(evaluate_chunk::<WITH_STRESS, true>(&k, q, h, &mut [], disc));
+                add(if STORE {
+                    let o = &mut forces[start..end];
+                    evaluate_chunk::<WITH_STRESS, true, true>(&k, q, h, o, disc)
+                } else {
+                    evaluate_chunk::<WITH_STRESS, true, false>(&k, q, h, &mut [], disc)
+                });
                 start = end;
             }
         }

@@ -35,7 +35,7 @@ mod readout;
 mod wire;
 mod work_list;
 
-pub use readout::ContactView;
+pub use readout::{geometry_passes, ContactView, Readout};
 pub use wire::take_load_refusal;
 
 use self::evaluate::gather;
@@ -325,18 +325,41 @@ impl Assembly {
     /// One DEM step that ends with the cell matrix `h_new`. Errors if the motion became
     /// non-finite or the cell got too small for its discs.
     pub fn step(&mut self, h_new: &Mat2) -> GmResult<()> {
-        self.step_impl::<false>(h_new).map(|_| ())
+        self.step_impl::<false, false>(h_new).map(|_| ())
     }
 
     /// As [`Self::step`], and return the Love stress after the step (Pa, tension positive,
     /// tensor `[xx, xy, yx, yy]`).
     pub fn step_with_stress(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
-        let acc = self.step_impl::<true>(h_new)?;
+        let acc = self.step_impl::<true, false>(h_new)?;
         let s = 1.0 / (self.cell.area() * self.thickness);
         Ok([acc[0] * s, acc[1] * s, acc[2] * s, acc[3] * s])
     }
 
-    fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
+    /// As [`Self::step`], and read the new state's contacts from this step's own force
+    /// evaluation (no second pass over the geometry): see [`Readout`]. The read-out borrows
+    /// the assembly, so nothing changes the state while it is read.
+    pub fn step_and_read(&mut self, h_new: &Mat2) -> GmResult<Readout<'_>> {
+        self.step_impl::<false, true>(h_new)?;
+        Ok(Readout {
+            a: self,
+            stored: self.act.ph.is_empty(),
+        })
+    }
+
+    /// The read-out of the current state by passes over the geometry (what [`Readout`] gives
+    /// after a step, bitwise, at the cost of recomputing every pair).
+    pub fn readout(&self) -> Readout<'_> {
+        Readout {
+            a: self,
+            stored: false,
+        }
+    }
+
+    fn step_impl<const WITH_STRESS: bool, const STORE: bool>(
+        &mut self,
+        h_new: &Mat2,
+    ) -> GmResult<[f64; 4]> {
         let n = self.particles.len();
         if self.scratch.disc_sums.len() != padded_len(n) && !self.act.ph.is_empty() {
             // Fresh from deserialization, with physics: scatter the saved state in pair order.
@@ -396,7 +419,7 @@ impl Assembly {
         } else if self.needs_refresh() {
             self.refresh_work_list();
         }
-        let acc = self.evaluate::<WITH_STRESS>(dt);
+        let acc = self.evaluate::<WITH_STRESS, STORE>(dt);
         self.steps += 1;
         Ok(acc)
     }

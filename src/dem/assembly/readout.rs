@@ -2,10 +2,28 @@
 
 use super::work_list::J_ROLE;
 use super::Assembly;
-use crate::dem::contact::{pair_state, PairForce};
+use crate::dem::contact::{pair_state, relative, shift_table, PairForce, LANES};
 use crate::dem::neighbours::Pair;
 use crate::dem::physics::{self, PhysCoeffs, PhysLane};
 use crate::math::Voigt;
+
+thread_local! {
+    /// Passes over the Verlet list's geometry ([`Assembly::for_each_contact`],
+    /// [`Assembly::net_forces`]) run on this thread.
+    static GEOMETRY_PASSES: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+/// How many read-out passes over the geometry of every Verlet pair
+/// ([`Assembly::for_each_contact`], [`Assembly::net_forces`]) ran on the calling thread so
+/// far: a counter for tests of what an update computes (docs/engine.md, "What an update
+/// computes"). A [`Readout`] from the step runs none.
+pub fn geometry_passes() -> u64 {
+    GEOMETRY_PASSES.with(|c| c.get())
+}
+
+fn count_pass() {
+    GEOMETRY_PASSES.with(|c| c.set(c.get() + 1));
+}
 
 /// A contact (touching pair) as seen by homogenization and output.
 #[derive(Clone, Copy, Debug)]
@@ -31,9 +49,85 @@ pub struct ContactView {
     pub bonded: bool,
 }
 
+/// The contacts and per-disc net forces of an assembly's current state, for read-outs
+/// (homogenization, the relaxation's unbalanced-force check). Made by
+/// [`Assembly::step_and_read`], it reads them from the force evaluation of the step that made
+/// the state: the pair forces that evaluation stored and the disc sums the next step's
+/// integration uses, with no second pass over the geometry. Made by [`Assembly::readout`] (or
+/// by `step_and_read` with the optional physics on), it recomputes them as
+/// [`Assembly::for_each_contact`] and [`Assembly::net_forces`] do.
+///
+/// Either way the values are bitwise the same: the stored forces are those the geometry gives
+/// (see [`Assembly::pair_geometry_force`]), the working list holds every touching pair in the
+/// order of the Verlet list, and the disc sums add each disc's pair forces in that order from
+/// zero, the pairs that do not touch adding exact zeros (tested in `tests::readout_*`). It
+/// borrows the assembly, so the state cannot change while it is read.
+pub struct Readout<'a> {
+    pub(super) a: &'a Assembly,
+    /// The step's stored pair forces and disc sums are valid (physics off).
+    pub(super) stored: bool,
+}
+
+impl Readout<'_> {
+    /// The assembly read.
+    pub fn assembly(&self) -> &Assembly {
+        self.a
+    }
+
+    /// Whether the values come from the step's own evaluation (else from passes).
+    pub fn from_step(&self) -> bool {
+        self.stored
+    }
+
+    /// Visit every touching pair in list order: bitwise the views of
+    /// [`Assembly::for_each_contact`].
+    pub fn for_each_contact(&self, mut visit: impl FnMut(&ContactView)) {
+        if !self.stored {
+            return self.a.for_each_contact(visit);
+        }
+        let a = self.a;
+        let mu = a.contact.mu();
+        let shifts = &shift_table(&a.cell).0;
+        let (hot, forces) = (&a.scratch.hot, &a.scratch.par_forces);
+        let none = PhysLane::default();
+        for (g, p) in a.act.grp.iter().enumerate() {
+            let f = &forces[g * LANES..(g + 1) * LANES];
+            for l in 0..LANES {
+                // As `for_each_contact`: a pair that does not touch has `fn = 0`.
+                if f[l].fn_ <= 0.0 {
+                    continue;
+                }
+                let (i, j) = (p.i[l] as usize, p.j[l] as usize);
+                let g = relative(&hot[i], &hot[j], &shifts[p.code[l] as usize & 15]);
+                visit(&view_of(i, j, p.kn[l], g, &f[l], mu, &none));
+            }
+        }
+    }
+
+    /// Mean |net contact force| over the discs (N): bitwise the mean of the first two entries
+    /// of [`Assembly::net_forces`]' (`|(Σfx, Σfy)|` of every disc, rattlers included, summed in
+    /// disc order and divided by the number of discs).
+    pub fn mean_net_force(&self) -> f64 {
+        let n = self.a.particles.len();
+        let mean = |it: &mut dyn Iterator<Item = [f64; 2]>| {
+            it.map(|f| (f[0] * f[0] + f[1] * f[1]).sqrt()).sum::<f64>() / n as f64
+        };
+        if self.stored {
+            mean(
+                &mut self.a.scratch.disc_sums[..n]
+                    .iter()
+                    .map(|s| [s.0[0], s.0[1]]),
+            )
+        } else {
+            mean(&mut self.a.net_forces().into_iter().map(|f| [f[0], f[1]]))
+        }
+    }
+}
+
 impl Assembly {
     /// Net contact force and torque on every disc (N, N·m), in disc order.
     pub fn net_forces(&self) -> Vec<[f64; 3]> {
+        count_pass();
         let n = self.particles.len();
         let mut out = vec![[0.0; 3]; n];
         let with_ph = !self.act.ph.is_empty();
@@ -117,6 +211,7 @@ impl Assembly {
 
     /// Visit every touching pair in list order.
     pub fn for_each_contact(&self, mut visit: impl FnMut(&ContactView)) {
+        count_pass();
         let mu = self.contact.mu();
         let with_ph = !self.act.ph.is_empty();
         for (k, q) in self.pairs.iter().enumerate() {
@@ -204,19 +299,121 @@ pub(super) fn contact_view(
     mu: f64,
     ph: &PhysLane,
 ) -> ContactView {
+    view_of(q.i as usize, q.j as usize, q.kn, g, f, mu, ph)
+}
+
+/// [`contact_view`] of the pair `(i, j)` of normal stiffness `kn` (N/m).
+#[inline(always)]
+fn view_of(
+    i: usize,
+    j: usize,
+    kn: f64,
+    g: [f64; 4],
+    f: &PairForce,
+    mu: f64,
+    ph: &PhysLane,
+) -> ContactView {
     let (dx, dy) = (g[0], g[1]);
     let d = (dx * dx + dy * dy).sqrt();
     ContactView {
-        i: q.i as usize,
-        j: q.j as usize,
+        i,
+        j,
         d: [dx, dy],
         n: [dx / d, dy / d],
         fn_: f.fn_,
         ft: f.ft,
         f: [f.fx, f.fy],
-        kn: q.kn,
+        kn,
         sliding: ph.bond == 0.0 && f.ft.abs() >= mu * f.fn_ * (1.0 - 1e-12),
         m_roll: ph.m,
         bonded: ph.bond != 0.0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{geometry_passes, ContactView};
+    use crate::dem::assembly::Assembly;
+    use crate::dem::params::{PhysicsParams, RollingParams};
+    use crate::math::Mat2;
+
+    fn rve() -> Assembly {
+        let mut scene = crate::rve::RveScene::default();
+        scene.particles.count = 150;
+        crate::rve::generate(&scene, &mut |_, _| {}).unwrap().0
+    }
+
+    /// Every field of a view, as bits.
+    fn key(c: &ContactView) -> Vec<u64> {
+        let mut v = vec![c.i as u64, c.j as u64, c.sliding as u64, c.bonded as u64];
+        let f = [
+            c.d[0], c.d[1], c.n[0], c.n[1], c.fn_, c.ft, c.f[0], c.f[1], c.kn, c.m_roll,
+        ];
+        v.extend(f.map(f64::to_bits));
+        v
+    }
+
+    /// Compress and shear `a` for `steps` steps, reading every new state from the step and by
+    /// the passes; both must agree bitwise. Returns the contacts seen at the last step.
+    fn compare(a: &mut Assembly, steps: usize, from_step: bool) -> usize {
+        let rate = Mat2::new(1.0, 1e-5, 0.0, 1.0 - 2e-5);
+        let mut h = a.cell.h;
+        let mut seen = 0;
+        for k in 0..steps {
+            // Half the steps at a fixed cell (relaxation), half deforming it.
+            if k % 2 == 0 {
+                h = rate * h;
+            }
+            let r = a.step_and_read(&h).unwrap();
+            assert_eq!(r.from_step(), from_step);
+            let (mut got, mut net) = (Vec::new(), 0.0);
+            let before = geometry_passes();
+            r.for_each_contact(|c| got.push(key(c)));
+            if from_step {
+                net = r.mean_net_force();
+                assert_eq!(
+                    geometry_passes(),
+                    before,
+                    "a read-out from the step made a pass"
+                );
+            }
+            let a = r.assembly();
+            let mut want = Vec::new();
+            a.for_each_contact(|c| want.push(key(c)));
+            assert!(got == want, "step {k}: the contacts differ");
+            let pass = a.readout().mean_net_force();
+            if from_step {
+                assert_eq!(net.to_bits(), pass.to_bits(), "step {k}: mean net force");
+            }
+            seen = got.len();
+        }
+        seen
+    }
+
+    #[test]
+    fn readout_from_the_step_is_bitwise_the_passes() {
+        let base = rve();
+        let mut a = base.clone();
+        assert!(compare(&mut a, 300, true) > 150);
+        // The parallel path (forces stored by the parallel kernel, disc sums gathered).
+        let mut b = base.clone();
+        b.threads = 2;
+        b.parallel_min_pairs = 0;
+        assert!(compare(&mut b, 300, true) > 150);
+        assert_eq!(a.particles.x, b.particles.x);
+    }
+
+    #[test]
+    fn readout_with_the_optional_physics_falls_back_to_the_passes() {
+        let mut a = rve();
+        a.set_physics(PhysicsParams {
+            rolling: Some(RollingParams {
+                beta: 0.5,
+                eta: 0.3,
+            }),
+            ..PhysicsParams::default()
+        })
+        .unwrap();
+        assert!(compare(&mut a, 40, false) > 150);
     }
 }
