@@ -115,7 +115,7 @@ pub(super) fn update_material(
     }
     // The state variables a host reads next (gm_state, the UMAT's STATEV) must be finite too:
     // e.g. q = sqrt(3 J2) overflows for stresses near 1e300 that are themselves finite.
-    if !p.state().iter().all(|v| v.is_finite()) {
+    if !p.state_is_finite() {
         p.revert();
         return Err(GmError::rve(
             "the update produced a non-finite state variable; retry with a smaller increment",

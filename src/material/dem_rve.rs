@@ -21,7 +21,9 @@ use super::{check_increment, MaterialPoint, Model, Response, TangentKind};
 use crate::dem::assembly::Readout;
 use crate::dem::Assembly;
 use crate::error::{ErrorKind, GmError, GmResult};
-use crate::math::{deviatoric_strain, volumetric_strain, Voigt, Voigt33};
+use crate::math::{
+    deviatoric_strain, deviatoric_stress, mean_stress, volumetric_strain, Voigt, Voigt33,
+};
 use crate::rve::driver::strain_update_with;
 use crate::rve::homogenize::{
     elastic_tangent, homogenize, homogenize_known_unbalanced, stress_summary,
@@ -235,6 +237,8 @@ impl<'de> Deserialize<'de> for DemState {
             summary: StressSummary {
                 stress: w.homog.stress,
                 contacts: w.homog.contacts,
+                stress_antisym: w.homog.stress_antisym,
+                normals_finite: crate::math::all_finite(&w.homog.fabric),
             },
             unbalanced: Some(w.homog.unbalanced),
             homog: OnceLock::from(w.homog),
@@ -487,6 +491,38 @@ impl MaterialPoint for DemPoint {
             _ => self.state().get(index).copied(),
         }
     }
+    fn state_is_finite(&self) -> bool {
+        // Whether every entry of `state()` is finite, without the full homogenization when it
+        // is not computed yet (the C ABI checks this after every update): the entries an
+        // update does not know are finite by construction (ratios of counts), or finite
+        // exactly when the contact normals are (fabric, Fa), or cheap (void ratio and kinetic
+        // energy, one sum over the discs; p and q from the stress). The same answer as the
+        // full check (tested).
+        let s = self.latest();
+        if s.homog.get().is_some() {
+            return self.state().iter().all(|v| v.is_finite());
+        }
+        let Some(unbalanced) = s.unbalanced else {
+            return self.state().iter().all(|v| v.is_finite());
+        };
+        let a = &s.assembly;
+        let m = &s.summary;
+        let solid = a.particles.solid_area();
+        let known = [
+            mean_stress(&m.stress),
+            deviatoric_stress(&m.stress),
+            volumetric_strain(&s.strain),
+            deviatoric_strain(&s.strain),
+            (a.cell.area() - solid) / solid,
+            unbalanced,
+            a.particles.kinetic_energy(),
+            m.stress_antisym,
+            s.strain[0],
+            s.strain[1],
+            s.strain[2],
+        ];
+        m.normals_finite && known.iter().all(|v| v.is_finite())
+    }
     fn stress(&self) -> Voigt {
         self.latest().summary.stress
     }
@@ -595,6 +631,9 @@ mod tests {
                     assert_eq!(r.tangent.map(|x| bits(&x)), t.map(|x| bits(&x)));
                 }
             }
+            // the cheap finiteness check is the full one
+            assert!(p.state_is_finite());
+            assert!(p.state().iter().all(|v| v.is_finite()));
             p.commit();
             // a saved and loaded state has the same stress
             let payload = p.save_payload().unwrap();
@@ -602,5 +641,43 @@ mod tests {
             assert_eq!(bits(&loaded.stress()), bits(&p.stress()));
             assert_eq!(bits(&p.stress()), bits(&p.latest().assembly.stress()));
         }
+    }
+
+    /// `state_is_finite` without the homogenization says what the full state says, also when
+    /// an entry is not finite.
+    #[test]
+    fn state_is_finite_without_the_homogenization_is_the_full_check() {
+        let mut rve = RveScene::default();
+        rve.particles.count = 150;
+        let params = DemRveParams {
+            points: PointMode::Identical,
+            packing_file: None,
+            own_packing: Vec::new(),
+            consistent_perturbation: 1e-4,
+            rve,
+        };
+        let model = DemRve::new(params, TangentKind::Elastic, 1).unwrap();
+        let a = model.template.clone().unwrap();
+        let steps0 = a.steps;
+        let mut p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        p.update_kind(&[0.0, -1e-3, 0.0], TangentKind::Elastic)
+            .unwrap();
+        let fresh = |p: &DemPoint| p.latest().homog.get().is_none();
+        assert!(fresh(&p) && p.state_is_finite());
+        assert!(fresh(&p), "the check computed the homogenization");
+        assert!(p.state().iter().all(|v| v.is_finite()));
+        // a disc that moves too fast: the kinetic energy overflows
+        let trial = p.states.trial.as_mut().unwrap();
+        trial.homog = OnceLock::new();
+        trial.assembly.particles.vx[3] = 1e200;
+        assert!(!p.state_is_finite());
+        assert!(!p.state().iter().all(|v| v.is_finite()));
+        // a contact normal that is not finite (coincident centres): the fabric is not
+        let trial = p.states.trial.as_mut().unwrap();
+        trial.homog = OnceLock::new();
+        trial.assembly.particles.vx[3] = 0.0;
+        assert!(p.state_is_finite());
+        p.states.trial.as_mut().unwrap().summary.normals_finite = false;
+        assert!(!p.state_is_finite());
     }
 }

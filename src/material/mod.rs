@@ -61,6 +61,11 @@ pub trait MaterialPoint: Send {
     /// Internal variables of the latest state (trial if an update is pending, else committed),
     /// in the order of [`Model::state_names`].
     fn state(&self) -> Vec<f64>;
+    /// Whether every entry of [`Self::state`] is finite (what the C ABI checks after each
+    /// update); a law may answer without computing the whole state.
+    fn state_is_finite(&self) -> bool {
+        self.state().iter().all(|v| v.is_finite())
+    }
     /// Internal variable `index` of the latest state (`None` past the end): bitwise
     /// `state()[index]`, cheaper for a law that computes some variables only when read.
     fn state_value(&self, index: usize) -> Option<f64> {

@@ -66,6 +66,10 @@ pub struct StressSummary {
     pub stress: Voigt,
     /// Touching pairs: bitwise [`Homogenized::contacts`].
     pub contacts: usize,
+    /// Antisymmetric residual: bitwise [`Homogenized::stress_antisym`].
+    pub stress_antisym: f64,
+    /// Every contact normal is finite (so the fabric, [`Homogenized::fabric`] and `fa`, is).
+    pub normals_finite: bool,
 }
 
 /// Accumulates the Love-stress sum `Σ f_a d_b` exactly as [`Assembly::love_stress_tensor`]
@@ -74,6 +78,8 @@ pub struct StressSummary {
 struct LoveSum {
     acc: [f64; 4],
     contacts: usize,
+    /// Some contact normal is not finite (coincident centres).
+    bad_normal: bool,
 }
 
 impl LoveSum {
@@ -84,6 +90,7 @@ impl LoveSum {
         self.acc[2] += c.f[1] * c.d[0];
         self.acc[3] += c.f[1] * c.d[1];
         self.contacts += 1;
+        self.bad_normal |= !(c.n[0].is_finite() && c.n[1].is_finite());
     }
 
     /// The full tensor `[xx, xy, yx, yy]` (Pa), bitwise [`Assembly::love_stress_tensor`].
@@ -97,6 +104,8 @@ impl LoveSum {
         StressSummary {
             stress: [s[0], s[3], 0.5 * (s[1] + s[2])],
             contacts: self.contacts,
+            stress_antisym: 0.5 * (s[1] - s[2]),
+            normals_finite: !self.bad_normal,
         }
     }
 }

@@ -106,9 +106,10 @@ pub struct Assembly {
 /// The buffers of the step, kept between steps so that it allocates nothing: all derived from
 /// the assembly's state (positions, velocities, the working list's forces), never saved, empty
 /// after loading (the first step rebuilds them).
-#[derive(Clone, Debug, Default)]
+#[derive(Debug, Default)]
 struct Scratch {
-    /// The parallel path's forces of every working pair, for the per-disc gather.
+    /// The forces of every working pair: the parallel path's, for the per-disc gather, and a
+    /// read-out step's ([`Assembly::step_and_read`]), for the [`Readout`].
     par_forces: Vec<PairForce>,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
     /// order, [`padded_len`] long (a gather over the pair forces rebuilds it bitwise).
@@ -117,6 +118,21 @@ struct Scratch {
     hot: Vec<HotDisc>,
     /// `ω·r` of every disc (m/s), for the contact loop.
     wr: Vec<f64>,
+}
+
+/// A clone keeps only the disc sums, which the next step integrates: the packed copy is
+/// rewritten by every step before the force evaluation reads it, and the pair forces by every
+/// evaluation that needs them (a [`Readout`] borrows the assembly it reads, so a clone never
+/// has one). Cloning a state (a warm start, a commit) then copies no buffer it does not need.
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Scratch {
+            par_forces: Vec::new(),
+            disc_sums: self.disc_sums.clone(),
+            hot: Vec::new(),
+            wr: Vec::new(),
+        }
+    }
 }
 
 impl Assembly {
@@ -282,7 +298,8 @@ impl Assembly {
     }
 
     /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, working list with
-    /// history and adjacency, the pair forces of the parallel path (empty on one thread). The
+    /// history and adjacency, the pair forces of the parallel path or of a read-out step
+    /// (empty on one thread until a read-out, and in a clone). The
     /// per-step scratch (packed disc copy, disc sums) is not counted.
     pub fn heap_bytes(&self) -> usize {
         let p = &self.particles;
