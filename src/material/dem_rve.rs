@@ -306,6 +306,12 @@ impl DemPoint {
         }
     }
 
+    /// The pending trial, taken out of the point (which is left without a pending update).
+    fn take_trial(&mut self) -> DemState {
+        self.pending = None;
+        self.states.trial.take().expect("start() checked the trial")
+    }
+
     /// Update with an explicit tangent kind.
     pub fn update_kind(&mut self, dstrain: &Voigt, kind: TangentKind) -> GmResult<Response> {
         check_increment(dstrain, self.spec.max_increment)?;
@@ -327,12 +333,11 @@ impl DemPoint {
                 (trial, *dstrain, out.unbalanced, eq9)
             }
             Start::Warm(diff) => {
-                let prev = self
-                    .states
-                    .trial
-                    .as_ref()
-                    .expect("start() checked the trial");
-                let mut trial = prev.clone();
+                // The pending trial is deformed in place (it is replaced by the new one
+                // anyway): no copy of the RVE. If the update fails, the point is left without
+                // a trial, as after a revert (the committed state is untouched).
+                let mut trial = self.take_trial();
+                let prev_steps = trial.assembly.steps;
                 let (out, (summary, eq9)) =
                     strain_update_with(&mut trial.assembly, &diff, 0.0, &self.spec, read)?;
                 let c = &self.states.committed;
@@ -343,23 +348,18 @@ impl DemPoint {
                 // `dem_steps` (assembly steps − steps0) of a trial is the committed count plus
                 // the steps of the update that made it: the earlier links of a warm chain were
                 // counted by the updates that made them.
-                trial.steps0 = prev.assembly.steps - (c.assembly.steps - c.steps0);
+                trial.steps0 = prev_steps - (c.assembly.steps - c.steps0);
                 (trial, *dstrain, out.unbalanced, eq9)
             }
             Start::Reuse => {
-                let prev = self
-                    .states
-                    .trial
-                    .as_ref()
-                    .expect("start() checked the trial");
-                let pending = self
+                let pending = *self
                     .pending
                     .as_ref()
                     .expect("start() checked the pending update");
-                let mut trial = prev.clone();
+                let mut trial = self.take_trial();
                 // no DEM step: the count of this update is zero
                 let c = &self.states.committed;
-                trial.steps0 = prev.assembly.steps - (c.assembly.steps - c.steps0);
+                trial.steps0 = trial.assembly.steps - (c.assembly.steps - c.steps0);
                 (trial, pending.increment, pending.unbalanced, None)
             }
         };
