@@ -680,4 +680,38 @@ mod tests {
         p.states.trial.as_mut().unwrap().summary.normals_finite = false;
         assert!(!p.state_is_finite());
     }
+
+    /// A warm update deforms the pending trial in place; when it fails, the point is left
+    /// without a trial (as after a revert) and its committed state is untouched.
+    #[test]
+    fn failed_warm_update_leaves_the_committed_state() {
+        let mut rve = RveScene::default();
+        rve.particles.count = 150;
+        rve.update.warm_start = 0.5;
+        let params = DemRveParams {
+            points: PointMode::Identical,
+            packing_file: None,
+            own_packing: Vec::new(),
+            consistent_perturbation: 1e-4,
+            rve,
+        };
+        let model = DemRve::new(params, TangentKind::Elastic, 1).unwrap();
+        let a = model.template.clone().unwrap();
+        let steps0 = a.steps;
+        let mut p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        let committed = p.save_payload().unwrap();
+        p.update_kind(&[0.0, -1e-3, 0.0], TangentKind::Elastic)
+            .unwrap();
+        // the trial's RVE is broken: its next step's motion is not finite
+        p.states.trial.as_mut().unwrap().assembly.particles.vx[5] = f64::NAN;
+        let de = [1e-4, -1e-3, 0.0];
+        assert!(matches!(p.start(&de), Start::Warm(_)));
+        let e = p.update_kind(&de, TangentKind::Elastic).unwrap_err();
+        assert_eq!(e.kind, ErrorKind::RveFailure, "{e:?}");
+        assert!(p.states.trial.is_none() && p.pending.is_none());
+        assert_eq!(p.save_payload().unwrap(), committed);
+        // and it goes on from the committed state (cold)
+        assert!(matches!(p.start(&de), Start::Cold));
+        p.update_kind(&de, TangentKind::Elastic).unwrap();
+    }
 }
