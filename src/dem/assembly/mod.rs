@@ -35,7 +35,7 @@ mod readout;
 mod wire;
 mod work_list;
 
-pub use readout::ContactView;
+pub use readout::{geometry_passes, ContactView, Readout};
 pub use wire::take_load_refusal;
 
 use self::evaluate::gather;
@@ -106,9 +106,10 @@ pub struct Assembly {
 /// The buffers of the step, kept between steps so that it allocates nothing: all derived from
 /// the assembly's state (positions, velocities, the working list's forces), never saved, empty
 /// after loading (the first step rebuilds them).
-#[derive(Clone, Debug, Default)]
+#[derive(Debug, Default)]
 struct Scratch {
-    /// The parallel path's forces of every working pair, for the per-disc gather.
+    /// The forces of every working pair: the parallel path's, for the per-disc gather, and a
+    /// read-out step's ([`Assembly::step_and_read`]), for the [`Readout`].
     par_forces: Vec<PairForce>,
     /// Per-disc sums of the current pair forces `(Σfx, Σfy, Σft, Σfn)` (N), in adjacency
     /// order, [`padded_len`] long (a gather over the pair forces rebuilds it bitwise).
@@ -117,6 +118,21 @@ struct Scratch {
     hot: Vec<HotDisc>,
     /// `ω·r` of every disc (m/s), for the contact loop.
     wr: Vec<f64>,
+}
+
+/// A clone keeps only the disc sums, which the next step integrates: the packed copy is
+/// rewritten by every step before the force evaluation reads it, and the pair forces by every
+/// evaluation that needs them (a [`Readout`] borrows the assembly it reads, so a clone never
+/// has one). Cloning a state (a warm start, a commit) then copies no buffer it does not need.
+impl Clone for Scratch {
+    fn clone(&self) -> Self {
+        Scratch {
+            par_forces: Vec::new(),
+            disc_sums: self.disc_sums.clone(),
+            hot: Vec::new(),
+            wr: Vec::new(),
+        }
+    }
 }
 
 impl Assembly {
@@ -282,7 +298,8 @@ impl Assembly {
     }
 
     /// Heap memory held by the assembly (bytes): disc arrays, Verlet list, working list with
-    /// history and adjacency, the pair forces of the parallel path (empty on one thread). The
+    /// history and adjacency, the pair forces of the parallel path or of a read-out step
+    /// (empty on one thread until a read-out, and in a clone). The
     /// per-step scratch (packed disc copy, disc sums) is not counted.
     pub fn heap_bytes(&self) -> usize {
         let p = &self.particles;
@@ -325,18 +342,41 @@ impl Assembly {
     /// One DEM step that ends with the cell matrix `h_new`. Errors if the motion became
     /// non-finite or the cell got too small for its discs.
     pub fn step(&mut self, h_new: &Mat2) -> GmResult<()> {
-        self.step_impl::<false>(h_new).map(|_| ())
+        self.step_impl::<false, false>(h_new).map(|_| ())
     }
 
     /// As [`Self::step`], and return the Love stress after the step (Pa, tension positive,
     /// tensor `[xx, xy, yx, yy]`).
     pub fn step_with_stress(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
-        let acc = self.step_impl::<true>(h_new)?;
+        let acc = self.step_impl::<true, false>(h_new)?;
         let s = 1.0 / (self.cell.area() * self.thickness);
         Ok([acc[0] * s, acc[1] * s, acc[2] * s, acc[3] * s])
     }
 
-    fn step_impl<const WITH_STRESS: bool>(&mut self, h_new: &Mat2) -> GmResult<[f64; 4]> {
+    /// As [`Self::step`], and read the new state's contacts from this step's own force
+    /// evaluation (no second pass over the geometry): see [`Readout`]. The read-out borrows
+    /// the assembly, so nothing changes the state while it is read.
+    pub fn step_and_read(&mut self, h_new: &Mat2) -> GmResult<Readout<'_>> {
+        self.step_impl::<false, true>(h_new)?;
+        Ok(Readout {
+            a: self,
+            stored: self.act.ph.is_empty(),
+        })
+    }
+
+    /// The read-out of the current state by passes over the geometry (what [`Readout`] gives
+    /// after a step, bitwise, at the cost of recomputing every pair).
+    pub fn readout(&self) -> Readout<'_> {
+        Readout {
+            a: self,
+            stored: false,
+        }
+    }
+
+    fn step_impl<const WITH_STRESS: bool, const STORE: bool>(
+        &mut self,
+        h_new: &Mat2,
+    ) -> GmResult<[f64; 4]> {
         let n = self.particles.len();
         if self.scratch.disc_sums.len() != padded_len(n) && !self.act.ph.is_empty() {
             // Fresh from deserialization, with physics: scatter the saved state in pair order.
@@ -396,7 +436,7 @@ impl Assembly {
         } else if self.needs_refresh() {
             self.refresh_work_list();
         }
-        let acc = self.evaluate::<WITH_STRESS>(dt);
+        let acc = self.evaluate::<WITH_STRESS, STORE>(dt);
         self.steps += 1;
         Ok(acc)
     }
