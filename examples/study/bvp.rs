@@ -87,6 +87,8 @@ pub struct HostRun {
     pub newton_iterations: f64,
     pub increments: f64,
     pub status: String,
+    /// The load curve: (axial strain, q in kPa) of every row of `curve.csv`.
+    pub curve: Vec<(f64, f64)>,
 }
 
 /// Run the host on a scene file into `out` and read its summary and curve. `threads` > 0 sets
@@ -118,7 +120,8 @@ pub fn read_host_run(out: &Path) -> Result<HostRun, String> {
     let text = std::fs::read_to_string(out.join("summary.json")).map_err(|e| e.to_string())?;
     let s: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
     let curve = read_curve(&out.join("curve.csv"))?;
-    let run = host_metrics(&s, &curve);
+    let mut run = host_metrics(&s, &curve);
+    run.curve = curve.iter().map(|r| (r.0, r.1 / 1e3)).collect();
     if run.status != "completed" {
         return Err(format!("host run {}: status {}", out.display(), run.status));
     }
@@ -206,6 +209,7 @@ pub fn host_metrics(s: &serde_json::Value, curve: &[(f64, f64, f64)]) -> HostRun
             .and_then(|v| v.as_str())
             .unwrap_or("")
             .to_string(),
+        curve: Vec::new(),
     }
 }
 

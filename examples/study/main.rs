@@ -70,6 +70,10 @@ struct Cli {
     /// physics, not the library: use a new `--out` after changing the engine).
     #[arg(long)]
     reuse: bool,
+    /// Run no host: read the completed runs in `--out` (as `--reuse`) and report the others as
+    /// not run (a study of the runs made so far, or made elsewhere).
+    #[arg(long)]
+    no_run: bool,
     /// Write the host runs' scene files and print, one per line, `<scene> <run folder>`, then
     /// exit: run them elsewhere (`biaxial <scene> --out <run folder>`, other machines), then
     /// the study with `--reuse`.
@@ -582,6 +586,8 @@ struct Outcome {
     load1: f64,
     extra: BTreeMap<String, f64>,
     error: Option<String>,
+    /// Host runs: the load curve (axial strain, q in kPa).
+    curve: Vec<(f64, f64)>,
 }
 
 /// 1-minute load average (the machine's load beside every timing).
@@ -598,6 +604,7 @@ struct Runner {
     /// Preset texts of the host levels: the bvp level's base (key `""`) and the paper level's.
     preset_texts: HashMap<&'static str, String>,
     reuse: bool,
+    no_run: bool,
     packings: HashMap<String, (grainmat::dem::Assembly, u64)>,
     sequence: SequenceOptions,
     element_strain: f64,
@@ -630,6 +637,7 @@ impl Runner {
             load1: load,
             extra: m.extra,
             error: None,
+            curve: Vec::new(),
         }
     }
 
@@ -677,7 +685,7 @@ impl Runner {
                 &self.preset_texts,
                 v,
                 seed,
-                self.reuse,
+                (self.reuse, self.no_run),
                 0,
             ),
         }
@@ -710,7 +718,7 @@ fn host_outcome(
     preset_texts: &HashMap<&'static str, String>,
     v: &bvp::Variant,
     seed: u64,
-    reuse: bool,
+    (reuse, no_run): (bool, bool),
     threads: usize,
 ) -> Outcome {
     let load = load1();
@@ -724,9 +732,12 @@ fn host_outcome(
         Err(e) => return failed(e),
     };
     let text = std::fs::read_to_string(&scene).unwrap_or_default();
-    let done = reuse.then(|| bvp::read_host_run(&dir).ok()).flatten();
+    let done = (reuse || no_run)
+        .then(|| bvp::read_host_run(&dir).ok())
+        .flatten();
     let run = match done {
         Some(h) => Ok(h),
+        None if no_run => Err(format!("not run (--no-run): {}", dir.display())),
         None => bvp::run_host(host, &scene, &dir, threads),
     };
     match run {
@@ -747,6 +758,7 @@ fn host_outcome(
                 load1: load,
                 extra: BTreeMap::from([("increments".to_string(), h.increments)]),
                 error: None,
+                curve: h.curve,
             }
         }
         Err(e) => failed(e),
@@ -863,6 +875,7 @@ fn main() {
         host,
         preset_texts,
         reuse: cli.reuse,
+        no_run: cli.no_run,
         packings: HashMap::new(),
         sequence: plan.sequence.clone(),
         element_strain: plan.element_strain,
@@ -941,7 +954,7 @@ fn main() {
                         &runner.preset_texts,
                         v,
                         *seed,
-                        runner.reuse,
+                        (runner.reuse, runner.no_run),
                         threads,
                     );
                     if let Some(e) = &o.error {
@@ -1081,6 +1094,60 @@ fn main() {
                 on_knob_front: false,
                 on_overall_front: false,
             });
+        }
+    }
+    // Load curves of the host knobs: every run of every value, one colour per value.
+    for sw in plan
+        .sweeps
+        .iter()
+        .filter(|s| s.level == "bvp" || s.level == "paper")
+    {
+        let mut runs: Vec<(String, Vec<(f64, f64)>, plot::Rgb)> = Vec::new();
+        for (vi, (label, v)) in sw.values.iter().enumerate() {
+            for seed in 1..=sw.seeds {
+                let o = &results[&format!("{}#{seed}", v.key())];
+                if o.error.is_none() && !o.curve.is_empty() {
+                    let pct = o.curve.iter().map(|p| (100.0 * p.0, p.1)).collect();
+                    runs.push((
+                        format!("{label} s{seed}"),
+                        pct,
+                        plots::PALETTE[vi % plots::PALETTE.len()],
+                    ));
+                }
+            }
+        }
+        if runs.is_empty() {
+            continue;
+        }
+        let series: Vec<plot::Series> = runs
+            .iter()
+            .map(|(l, pts, c)| plot::Series {
+                pts,
+                colour: *c,
+                label: l,
+            })
+            .collect();
+        let mut c = plot::Canvas::new(900, 520);
+        let title = format!(
+            "{}: {} (load curves, {} runs)",
+            sw.level,
+            sw.knob,
+            runs.len()
+        );
+        plot::chart(
+            &mut c,
+            0.0,
+            0.0,
+            900.0,
+            520.0,
+            &title,
+            "axial strain (%)",
+            "q (kPa)",
+            &series,
+        );
+        let path = cli.out.join(format!("curves_{}_{}.png", sw.level, sw.knob));
+        if let Err(e) = c.save(&path) {
+            eprintln!("warning: {}: {e}", path.display());
         }
     }
     std::fs::write(cli.out.join("runs.csv"), csv).expect("runs.csv");
