@@ -1102,7 +1102,9 @@ fn main() {
         .iter()
         .filter(|s| s.level == "bvp" || s.level == "paper")
     {
-        let mut runs: Vec<(String, Vec<(f64, f64)>, plot::Rgb)> = Vec::new();
+        // (label, points in %, colour) of every completed run.
+        type Run = (String, Vec<(f64, f64)>, plot::Rgb);
+        let mut runs: Vec<Run> = Vec::new();
         for (vi, (label, v)) in sw.values.iter().enumerate() {
             for seed in 1..=sw.seeds {
                 let o = &results[&format!("{}#{seed}", v.key())];
