@@ -588,15 +588,12 @@ mod tests {
     use super::*;
     use crate::dem::assembly::geometry_passes;
 
-    /// An update reads its new state (stress, contact count, Eq. 9) from its last DEM step
-    /// and checks the relaxation the same way: cold, warm, with each tangent kind and the
-    /// consistent tangent's perturbations, it runs no read-out pass over the geometry of the
-    /// Verlet pairs. The stress is the state's: bitwise `Assembly::stress` of its positions.
-    #[test]
-    fn updates_run_no_pass_over_the_geometry() {
+    /// The model of a 150-disc dense RVE (the default scene otherwise) with `warm_start`, and
+    /// a fresh point of it.
+    fn point_of_150_discs(warm_start: f64) -> (DemRve, DemPoint) {
         let mut rve = RveScene::default();
         rve.particles.count = 150;
-        rve.update.warm_start = 0.5;
+        rve.update.warm_start = warm_start;
         let params = DemRveParams {
             points: PointMode::Identical,
             packing_file: None,
@@ -607,7 +604,17 @@ mod tests {
         let model = DemRve::new(params, TangentKind::Elastic, 1).unwrap();
         let a = model.template.clone().unwrap();
         let steps0 = a.steps;
-        let mut p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        let p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        (model, p)
+    }
+
+    /// An update reads its new state (stress, contact count, Eq. 9) from its last DEM step
+    /// and checks the relaxation the same way: cold, warm, with each tangent kind and the
+    /// consistent tangent's perturbations, it runs no read-out pass over the geometry of the
+    /// Verlet pairs. The stress is the state's: bitwise `Assembly::stress` of its positions.
+    #[test]
+    fn updates_run_no_pass_over_the_geometry() {
+        let (model, mut p) = point_of_150_discs(0.5);
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         for kind in [
             TangentKind::Elastic,
@@ -647,19 +654,7 @@ mod tests {
     /// an entry is not finite.
     #[test]
     fn state_is_finite_without_the_homogenization_is_the_full_check() {
-        let mut rve = RveScene::default();
-        rve.particles.count = 150;
-        let params = DemRveParams {
-            points: PointMode::Identical,
-            packing_file: None,
-            own_packing: Vec::new(),
-            consistent_perturbation: 1e-4,
-            rve,
-        };
-        let model = DemRve::new(params, TangentKind::Elastic, 1).unwrap();
-        let a = model.template.clone().unwrap();
-        let steps0 = a.steps;
-        let mut p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        let (_model, mut p) = point_of_150_discs(0.0);
         p.update_kind(&[0.0, -1e-3, 0.0], TangentKind::Elastic)
             .unwrap();
         let fresh = |p: &DemPoint| p.latest().homog.get().is_none();
@@ -685,20 +680,7 @@ mod tests {
     /// without a trial (as after a revert) and its committed state is untouched.
     #[test]
     fn failed_warm_update_leaves_the_committed_state() {
-        let mut rve = RveScene::default();
-        rve.particles.count = 150;
-        rve.update.warm_start = 0.5;
-        let params = DemRveParams {
-            points: PointMode::Identical,
-            packing_file: None,
-            own_packing: Vec::new(),
-            consistent_perturbation: 1e-4,
-            rve,
-        };
-        let model = DemRve::new(params, TangentKind::Elastic, 1).unwrap();
-        let a = model.template.clone().unwrap();
-        let steps0 = a.steps;
-        let mut p = model.point_from(DemState::new(a, [0.0; 3], steps0, None));
+        let (_model, mut p) = point_of_150_discs(0.5);
         let committed = p.save_payload().unwrap();
         p.update_kind(&[0.0, -1e-3, 0.0], TangentKind::Elastic)
             .unwrap();
