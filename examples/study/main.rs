@@ -692,14 +692,14 @@ impl Runner {
     }
 }
 
-/// Write the scene file of a host run; its path and the run's folder (named by the scene's
-/// physics and seed, [`bvp::run_name`]).
+/// Write the scene file of a host run; its path, the run's folder (named by the scene's
+/// physics and seed, [`bvp::run_name`]) and the scene's text.
 fn host_scene(
     out: &std::path::Path,
     preset_texts: &HashMap<&'static str, String>,
     v: &bvp::Variant,
     seed: u64,
-) -> Result<(PathBuf, PathBuf), String> {
+) -> Result<(PathBuf, PathBuf, String), String> {
     let base = preset_texts
         .get(v.preset.unwrap_or(""))
         .cloned()
@@ -708,7 +708,7 @@ fn host_scene(
     let name = bvp::run_name(&text, seed);
     let scene = out.join("scenes").join(format!("{name}.toml"));
     std::fs::write(&scene, &text).map_err(|e| format!("{}: {e}", scene.display()))?;
-    Ok((scene, out.join("host").join(name)))
+    Ok((scene, out.join("host").join(name), text))
 }
 
 /// One host run (or, with `reuse`, the completed run already in its folder) as an outcome.
@@ -727,11 +727,10 @@ fn host_outcome(
         load1: load,
         ..Outcome::default()
     };
-    let (scene, dir) = match host_scene(out, preset_texts, v, seed) {
+    let (scene, dir, text) = match host_scene(out, preset_texts, v, seed) {
         Ok(p) => p,
         Err(e) => return failed(e),
     };
-    let text = std::fs::read_to_string(&scene).unwrap_or_default();
     let done = (reuse || no_run)
         .then(|| bvp::read_host_run(&dir).ok())
         .flatten();
@@ -897,7 +896,7 @@ fn main() {
         for (_, setting, seed) in &order {
             if let Setting::Host(v) = setting {
                 match host_scene(&runner.out, &runner.preset_texts, v, *seed) {
-                    Ok((scene, dir)) => println!("{} {}", scene.display(), dir.display()),
+                    Ok((scene, dir, _)) => println!("{} {}", scene.display(), dir.display()),
                     Err(e) => {
                         eprintln!("error: {e}");
                         std::process::exit(1);
